@@ -1,0 +1,67 @@
+"""The ``heli-sitl`` command: sub-commands, each in its own module under ``heli_sitl.commands``.
+
+Every error a user can cause ends in one line on stderr, ``heli-sitl: error: ...``, and a non-zero
+exit status; never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import os
+import sys
+from collections.abc import Sequence
+
+# sub-command name -> module in heli_sitl.commands providing ``add_parser`` and ``run``
+COMMANDS: dict[str, str] = {
+    "trim": "model_commands",
+    "linearize": "model_commands",
+    "hover-model": "model_commands",
+    "simulate": "model_commands",
+}
+
+
+class CliError(Exception):
+    """An error to report as one line, with exit status ``code``."""
+
+    def __init__(self, message: str, code: int = 2) -> None:
+        super().__init__(message)
+        self.code = code
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # one line, exit 2, no usage dump
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="heli-sitl", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    sub.required = True
+    for name, module in COMMANDS.items():
+        mod = importlib.import_module(f"heli_sitl.commands.{module}")
+        mod.add_parser(sub, name)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except CliError as exc:
+        print(f"heli-sitl: error: {exc}", file=sys.stderr)
+        return exc.code
+    except (ValueError, OSError, RuntimeError) as exc:
+        # model, vehicle and recording errors carry their own clear message
+        if os.environ.get("HELI_SITL_DEBUG"):
+            raise
+        print(f"heli-sitl: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("heli-sitl: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""Sub-commands of the ``heli-sitl`` command line."""

@@ -1,0 +1,144 @@
+"""Frame conversions: the one place where body, NED, Euler angles and quaternions meet.
+
+Frames: NED (local north-east-down, taken as inertial) and body (x forward, y right, z down).
+Euler angles are the 3-2-1 sequence (psi yaw, theta pitch, phi roll). ``R_n_b`` maps body-frame
+vectors to NED (the paper's R_n/b, Eq 2); its transpose maps NED to body. Quaternions are
+``(w, x, y, z)``, scalar first, rotating body to NED (the MAVLink convention).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from heli_sitl.model._jit import kernel
+
+
+@kernel
+def R_n_b(phi: float, theta: float, psi: float) -> np.ndarray:
+    """Rotation matrix from body to NED, Eq 2."""
+    s_phi, c_phi = math.sin(phi), math.cos(phi)
+    s_th, c_th = math.sin(theta), math.cos(theta)
+    s_psi, c_psi = math.sin(psi), math.cos(psi)
+    R = np.empty((3, 3))
+    R[0, 0] = c_th * c_psi
+    R[0, 1] = s_phi * s_th * c_psi - c_phi * s_psi
+    R[0, 2] = c_phi * s_th * c_psi + s_phi * s_psi
+    R[1, 0] = c_th * s_psi
+    R[1, 1] = s_phi * s_th * s_psi + c_phi * c_psi
+    R[1, 2] = c_phi * s_th * s_psi - s_phi * c_psi
+    R[2, 0] = -s_th
+    R[2, 1] = s_phi * c_th
+    R[2, 2] = c_phi * c_th
+    return R
+
+
+@kernel
+def body_to_ned(
+    vx_b: float, vy_b: float, vz_b: float, phi: float, theta: float, psi: float
+) -> tuple[float, float, float]:
+    """Vector in body axes to NED axes (R_n_b v_b), Eq 1."""
+    s_phi, c_phi = math.sin(phi), math.cos(phi)
+    s_th, c_th = math.sin(theta), math.cos(theta)
+    s_psi, c_psi = math.sin(psi), math.cos(psi)
+    v_n = (
+        c_th * c_psi * vx_b
+        + (s_phi * s_th * c_psi - c_phi * s_psi) * vy_b
+        + (c_phi * s_th * c_psi + s_phi * s_psi) * vz_b
+    )
+    v_e = (
+        c_th * s_psi * vx_b
+        + (s_phi * s_th * s_psi + c_phi * c_psi) * vy_b
+        + (c_phi * s_th * s_psi - s_phi * c_psi) * vz_b
+    )
+    v_d = -s_th * vx_b + s_phi * c_th * vy_b + c_phi * c_th * vz_b
+    return v_n, v_e, v_d
+
+
+@kernel
+def ned_to_body(
+    v_n: float, v_e: float, v_d: float, phi: float, theta: float, psi: float
+) -> tuple[float, float, float]:
+    """Vector in NED axes to body axes (R_n_b^T v_n)."""
+    s_phi, c_phi = math.sin(phi), math.cos(phi)
+    s_th, c_th = math.sin(theta), math.cos(theta)
+    s_psi, c_psi = math.sin(psi), math.cos(psi)
+    vx = c_th * c_psi * v_n + c_th * s_psi * v_e - s_th * v_d
+    vy = (
+        (s_phi * s_th * c_psi - c_phi * s_psi) * v_n
+        + (s_phi * s_th * s_psi + c_phi * c_psi) * v_e
+        + s_phi * c_th * v_d
+    )
+    vz = (
+        (c_phi * s_th * c_psi + s_phi * s_psi) * v_n
+        + (c_phi * s_th * s_psi - s_phi * c_psi) * v_e
+        + c_phi * c_th * v_d
+    )
+    return vx, vy, vz
+
+
+@kernel
+def euler_rates(p: float, q: float, r: float, phi: float, theta: float) -> tuple[float, float, float]:
+    """Euler angle rates from body rates, (phi_dot, theta_dot, psi_dot) = S omega, Eqs 3-4."""
+    s_phi, c_phi = math.sin(phi), math.cos(phi)
+    c_th = math.cos(theta)
+    t_th = math.tan(theta)
+    phi_dot = p + s_phi * t_th * q + c_phi * t_th * r
+    theta_dot = c_phi * q - s_phi * r
+    psi_dot = (s_phi * q + c_phi * r) / c_th
+    return phi_dot, theta_dot, psi_dot
+
+
+@kernel
+def gravity_body(g: float, phi: float, theta: float) -> tuple[float, float, float]:
+    """Gravity acceleration in body axes, F_b,g / m of Eq 6."""
+    return (
+        -g * math.sin(theta),
+        g * math.sin(phi) * math.cos(theta),
+        g * math.cos(phi) * math.cos(theta),
+    )
+
+
+def euler_to_quat(phi: float, theta: float, psi: float) -> np.ndarray:
+    """Quaternion (w, x, y, z), body to NED, from 3-2-1 Euler angles."""
+    cr, sr = math.cos(phi / 2), math.sin(phi / 2)
+    cp, sp = math.cos(theta / 2), math.sin(theta / 2)
+    cy, sy = math.cos(psi / 2), math.sin(psi / 2)
+    return np.array(
+        [
+            cr * cp * cy + sr * sp * sy,
+            sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy,
+            cr * cp * sy - sr * sp * cy,
+        ]
+    )
+
+
+def quat_to_euler(q: np.ndarray) -> tuple[float, float, float]:
+    """3-2-1 Euler angles (phi, theta, psi) from a quaternion (w, x, y, z), body to NED."""
+    w, x, y, z = (float(c) for c in q)
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    w, x, y, z = w / n, x / n, y / n, z / n
+    phi = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    s = max(-1.0, min(1.0, 2 * (w * y - z * x)))
+    theta = math.asin(s)
+    psi = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return phi, theta, psi
+
+
+def quat_to_R(q: np.ndarray) -> np.ndarray:
+    """Rotation matrix body to NED from a quaternion (w, x, y, z)."""
+    w, x, y, z = (float(c) for c in np.asarray(q) / np.linalg.norm(q))
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
+def wrap_pi(angle: float) -> float:
+    """Angle wrapped to [-pi, pi)."""
+    return (angle + math.pi) % (2 * math.pi) - math.pi

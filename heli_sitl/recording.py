@@ -1,0 +1,209 @@
+"""The one reader and writer of flight recordings (CSV).
+
+Format: a header line, then one row per sample::
+
+    time_s,delta_lat,delta_lon,delta_col,delta_ped,x_n,y_n,z_n,u,v,w,p,q,r,phi,theta,psi,a_x,a_y,a_z
+
+SI units and radians; NED position with z_n = 0 at ground level (height above ground is -z_n); u v w
+the body-axis velocity relative to the ground (the paper's V_b); a_x a_y a_z the accelerometer
+specific force in body axes (optional on reading). Inputs are the commands as sent at that time.
+Extra columns are kept in ``extra`` and otherwise ignored.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from heli_sitl.model import state as S
+
+TIME = "time_s"
+INPUT_COLUMNS = S.INPUT_NAMES
+STATE_COLUMNS = tuple(n for n in S.STATE_NAMES if n != "delta_ped_int")
+ACCEL_COLUMNS = ("a_x", "a_y", "a_z")
+COLUMNS = (TIME, *INPUT_COLUMNS, *STATE_COLUMNS, *ACCEL_COLUMNS)
+REQUIRED = (TIME, *INPUT_COLUMNS, *STATE_COLUMNS)
+ANGLE_COLUMNS = ("phi", "theta", "psi")
+
+
+class RecordingError(ValueError):
+    """A recording that cannot be used; the message says where and why."""
+
+
+@dataclass
+class Recording:
+    """A flight recording: time (n,), inputs (n, 4), states (n, 14), accelerometer (n, 3) or None."""
+
+    time: np.ndarray
+    inputs: np.ndarray
+    states: np.ndarray
+    accel: np.ndarray | None = None
+    extra: dict[str, np.ndarray] = field(default_factory=dict)
+    source: str = ""
+
+    def __len__(self) -> int:
+        return int(self.time.shape[0])
+
+    def column(self, name: str) -> np.ndarray:
+        """One column by its header name."""
+        if name == TIME:
+            return self.time
+        if name in INPUT_COLUMNS:
+            return self.inputs[:, INPUT_COLUMNS.index(name)]
+        if name in STATE_COLUMNS:
+            return self.states[:, STATE_COLUMNS.index(name)]
+        if name in ACCEL_COLUMNS and self.accel is not None:
+            return self.accel[:, ACCEL_COLUMNS.index(name)]
+        if name in self.extra:
+            return self.extra[name]
+        raise KeyError(name)
+
+    def model_states(self, delta_ped_int: np.ndarray | float = 0.0) -> np.ndarray:
+        """The rows as 15-element model states (the gyro integrator is not recorded)."""
+        X = np.zeros((len(self), S.N_STATES))
+        for j, name in enumerate(STATE_COLUMNS):
+            X[:, S.STATE_NAMES.index(name)] = self.states[:, j]
+        X[:, S.DELTA_PED_INT] = delta_ped_int
+        return X
+
+    @property
+    def sample_period(self) -> float:
+        return float(np.median(np.diff(self.time))) if len(self) > 1 else math.nan
+
+
+def from_model(time: np.ndarray, U: np.ndarray, X: np.ndarray, accel: np.ndarray | None) -> Recording:
+    """A recording from model arrays: inputs (n, 4), 15-element states (n, 15), accel (n, 3)."""
+    cols = [S.STATE_NAMES.index(n) for n in STATE_COLUMNS]
+    return Recording(
+        time=np.asarray(time, dtype=float),
+        inputs=np.asarray(U, dtype=float),
+        states=np.asarray(X, dtype=float)[:, cols],
+        accel=None if accel is None else np.asarray(accel, dtype=float),
+    )
+
+
+def write_csv(rec: Recording, path: str | Path | io.TextIOBase) -> None:
+    """Write a recording in the project's CSV format (full precision)."""
+    header = list(REQUIRED) + (list(ACCEL_COLUMNS) if rec.accel is not None else [])
+    blocks = [rec.time[:, None], rec.inputs, rec.states]
+    if rec.accel is not None:
+        blocks.append(rec.accel)
+    data = np.hstack(blocks)
+    own = not isinstance(path, io.TextIOBase)
+    fh = open(path, "w", newline="", encoding="utf-8") if own else path
+    try:
+        fh.write(",".join(header) + "\n")
+        for row in data:
+            fh.write(",".join(repr(float(v)) for v in row) + "\n")
+    finally:
+        if own:
+            fh.close()
+
+
+def _read_table(path: str | Path, required: tuple[str, ...]) -> dict[str, np.ndarray]:
+    """Columns of a numeric CSV with a header; checks presence, shape and finiteness."""
+    where = str(path)
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise RecordingError(f"{where}: no such file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise RecordingError(f"{where}: cannot read ({exc})") from None
+    rows = list(csv.reader(io.StringIO(text)))
+    rows = [r for r in rows if any(c.strip() for c in r)]
+    if not rows:
+        raise RecordingError(f"{where}: the file is empty")
+    header = [h.strip() for h in rows[0]]
+    missing = [c for c in required if c not in header]
+    if missing:
+        raise RecordingError(f"{where}: missing required column(s): {', '.join(missing)}")
+    if len(rows) < 2:
+        raise RecordingError(f"{where}: the file has a header but no data rows")
+    data = np.empty((len(rows) - 1, len(header)))
+    for i, row in enumerate(rows[1:], start=2):
+        if len(row) != len(header):
+            raise RecordingError(
+                f"{where}: line {i} has {len(row)} fields, the header has {len(header)} (truncated?)"
+            )
+        for j, cell in enumerate(row):
+            try:
+                v = float(cell)
+            except ValueError:
+                raise RecordingError(
+                    f"{where}: line {i}, column '{header[j]}': not a number ({cell.strip()!r})"
+                ) from None
+            if not math.isfinite(v):
+                raise RecordingError(f"{where}: line {i}, column '{header[j]}': {cell.strip()} value")
+            data[i - 2, j] = v
+    return {h: data[:, j] for j, h in enumerate(header)}
+
+
+def _check_time(t: np.ndarray, where: str) -> None:
+    dt = np.diff(t)
+    if np.any(dt <= 0):
+        k = int(np.argmax(dt <= 0))
+        raise RecordingError(f"{where}: time not increasing at line {k + 3} ({t[k + 1]} s after {t[k]} s)")
+
+
+def read_inputs_csv(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
+    """An input table (time_s, delta_lat, delta_lon, delta_col, delta_ped): (time (n,), U (n, 4))."""
+    col = _read_table(path, (TIME, *INPUT_COLUMNS))
+    t = col[TIME]
+    _check_time(t, str(path))
+    U = np.column_stack([col[c] for c in INPUT_COLUMNS])
+    return t, U
+
+
+def read_csv(
+    path: str | Path,
+    min_duration_s: float = 0.0,
+    max_gap_factor: float = 0.0,
+) -> Recording:
+    """Read and check a recording CSV; raises :class:`RecordingError` with one clear message.
+
+    Checks: file readable and not empty, required columns present (all missing ones named), every
+    value a finite number (first bad cell named), time strictly increasing, angles in radians.
+    ``min_duration_s`` rejects a recording too short to judge; ``max_gap_factor`` > 0 rejects a
+    gap longer than that many median sample periods.
+    """
+    where = str(path)
+    col = _read_table(path, REQUIRED)
+    t = col[TIME]
+    _check_time(t, where)
+    dt = np.diff(t)
+    if len(t) > 1 and t[-1] - t[0] < min_duration_s:
+        raise RecordingError(
+            f"{where}: too short to judge ({t[-1] - t[0]:.2f} s, at least {min_duration_s:.1f} s needed)"
+        )
+    if len(t) < 2 and min_duration_s > 0:
+        raise RecordingError(f"{where}: too short to judge (one sample)")
+    if max_gap_factor > 0 and len(t) > 2:
+        med = float(np.median(dt))
+        k = int(np.argmax(dt))
+        if dt[k] > max_gap_factor * med:
+            raise RecordingError(f"{where}: gap of {dt[k]:.3f} s at {t[k]:.3f} s (sample period {med:.4f} s)")
+    for name in ANGLE_COLUMNS[:2]:
+        worst = float(np.max(np.abs(col[name])))
+        if worst > math.pi:
+            raise RecordingError(
+                f"{where}: column '{name}' reaches {worst:.1f}, beyond pi: angles look like degrees "
+                "(the format is in radians)"
+            )
+    psi = col["psi"]
+    if float(np.max(np.abs(psi))) > 2 * math.pi + 1e-6 and float(np.max(np.abs(np.diff(psi)))) > 1.0:
+        raise RecordingError(f"{where}: column 'psi' looks like degrees (the format is in radians)")
+    accel = np.column_stack([col[c] for c in ACCEL_COLUMNS]) if all(c in col for c in ACCEL_COLUMNS) else None
+    known = set(COLUMNS)
+    return Recording(
+        time=t,
+        inputs=np.column_stack([col[c] for c in INPUT_COLUMNS]),
+        states=np.column_stack([col[c] for c in STATE_COLUMNS]),
+        accel=accel,
+        extra={h: v for h, v in col.items() if h not in known},
+        source=where,
+    )

@@ -101,5 +101,5 @@ def modes(hp: HoverParams) -> list[dict[str, float]]:
 def frequency_response(hp: HoverParams, omega: np.ndarray) -> np.ndarray:
     """Complex responses (len(omega), 2 outputs, 2 inputs) of Eqs 51-52."""
     A, B, C = state_space(hp)
-    I = np.eye(4)
-    return np.array([C @ np.linalg.solve(1j * w * I - A, B) for w in omega])
+    eye = np.eye(4)
+    return np.array([C @ np.linalg.solve(1j * w * eye - A, B) for w in omega])

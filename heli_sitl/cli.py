@@ -62,6 +62,3 @@ def main(argv: Sequence[str] | None = None) -> int:
         print("heli-sitl: interrupted", file=sys.stderr)
         return 130
 
-
-if __name__ == "__main__":
-    sys.exit(main())

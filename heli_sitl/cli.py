@@ -61,4 +61,3 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("heli-sitl: interrupted", file=sys.stderr)
         return 130
-

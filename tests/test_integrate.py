@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from heli_sitl.model import state as S
-from heli_sitl.model.params import INDEX
 from heli_sitl.model.integrate import rk4_step, simulate, simulate_batch, step_batch
+from heli_sitl.model.params import INDEX
 from heli_sitl.model.trim import trim
 
 
@@ -104,4 +104,5 @@ def test_clipped_inputs(helion, hover_trim):
     u_big[0] = 7.0
     u_one = hover_trim.u.copy()
     u_one[0] = 1.0
-    assert np.array_equal(dynamics.f(hover_trim.x, u_big, helion.p), dynamics.f(hover_trim.x, u_one, helion.p))
+    f_big = dynamics.f(hover_trim.x, u_big, helion.p)
+    assert np.array_equal(f_big, dynamics.f(hover_trim.x, u_one, helion.p))

@@ -78,7 +78,7 @@ def test_unreadable_files(tmp_path):
 def test_limits_are_checked(tmp_path):
     doc = _doc()
     doc["parameters"]["m"]["limits"] = [10.0, 12.0]
-    with pytest.raises(VehicleError, match="'m' = 9.75 lies outside its limits"):
+    with pytest.raises(VehicleError, match=r"'m' = 9\.75 lies outside its limits"):
         vehicle_from_dict(doc)
 
 

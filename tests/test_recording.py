@@ -49,7 +49,7 @@ def test_missing_columns_are_all_named(tmp_path):
     header = lines[0].split(",")
     keep = [i for i, h in enumerate(header) if h not in ("q", "psi")]
     cut = [",".join(line.split(",")[i] for i in keep) for line in lines]
-    with pytest.raises(RecordingError, match="missing required column.*q, psi"):
+    with pytest.raises(RecordingError, match=r"missing required column.*q, psi"):
         read_csv(_write_lines(tmp_path, cut))
 
 
@@ -77,8 +77,8 @@ def test_degrees_gap_short_empty_truncated(tmp_path):
     deg[3] = ",".join(cells)
     with pytest.raises(RecordingError, match="look like degrees"):
         read_csv(_write_lines(tmp_path, deg))
-    gap = [lines[0]] + lines[1:10] + lines[15:]
-    with pytest.raises(RecordingError, match="gap of 0.060 s"):
+    gap = [lines[0], *lines[1:10], *lines[15:]]
+    with pytest.raises(RecordingError, match=r"gap of 0\.060 s"):
         read_csv(_write_lines(tmp_path, gap), max_gap_factor=3.0)
     with pytest.raises(RecordingError, match="too short to judge"):
         read_csv(_write_lines(tmp_path, lines), min_duration_s=5.0)

@@ -15,7 +15,7 @@ from numba import prange
 
 from heli_sitl.model import state as S
 from heli_sitl.model._jit import kernel, parallel_kernel
-from heli_sitl.model.dynamics import derivatives
+from heli_sitl.model.dynamics import LANES, REC_ROWS, derivatives, derivatives_lanes
 
 # scratch rows: k1..k4, the intermediate state, the discarded outputs of the inner stages
 WORK_SHAPE = (6, max(S.N_STATES, S.N_OUT))
@@ -104,27 +104,81 @@ def simulate(
     return X, OUT
 
 
+@kernel
+def rk4_lanes_into(
+    X: np.ndarray,
+    U: np.ndarray,
+    Pm: np.ndarray,
+    Em: np.ndarray,
+    n: int,
+    dt: float,
+    X_next: np.ndarray,
+    work: np.ndarray,
+    OUT: np.ndarray,
+    rec: np.ndarray,
+) -> None:
+    """One RK4 step of rows 0..n-1 of X (LANES, 15) together; ``work`` is (6, LANES, 15) scratch."""
+    nx = X.shape[1]
+    k1, k2, k3, k4, tmp, scratch = work[0], work[1], work[2], work[3], work[4], work[5]
+    derivatives_lanes(X, U, Pm, Em, n, k1, OUT, rec)
+    for lane in range(n):
+        for i in range(nx):
+            tmp[lane, i] = X[lane, i] + 0.5 * dt * k1[lane, i]
+    derivatives_lanes(tmp, U, Pm, Em, n, k2, scratch, rec)
+    for lane in range(n):
+        for i in range(nx):
+            tmp[lane, i] = X[lane, i] + 0.5 * dt * k2[lane, i]
+    derivatives_lanes(tmp, U, Pm, Em, n, k3, scratch, rec)
+    for lane in range(n):
+        for i in range(nx):
+            tmp[lane, i] = X[lane, i] + dt * k3[lane, i]
+    derivatives_lanes(tmp, U, Pm, Em, n, k4, scratch, rec)
+    for lane in range(n):
+        for i in range(nx):
+            X_next[lane, i] = X[lane, i] + dt / 6.0 * (
+                k1[lane, i] + 2.0 * k2[lane, i] + 2.0 * k3[lane, i] + k4[lane, i]
+            )
+
+
+@kernel
+def _gather_rows(A: np.ndarray, start: int, n: int, out: np.ndarray) -> None:
+    """Rows start..start+n-1 of A into out, a one-row A broadcast."""
+    for lane in range(n):
+        out[lane] = A[(start + lane) % A.shape[0]]
+
+
 @parallel_kernel
 def step_batch(
     X: np.ndarray, U: np.ndarray, P: np.ndarray, E: np.ndarray, dt: float, nsteps: int
 ) -> np.ndarray:
     """Advance B trajectories (rows of X, (B, 15)) by ``nsteps`` RK4 steps with inputs U (B, 4).
 
-    P is (1 or B, N_PARAMS) and E is (1 or B, N_EXT). Returns the new states (B, 15).
+    P is (1 or B, N_PARAMS) and E is (1 or B, N_EXT). Returns the new states (B, 15). The
+    trajectories are advanced LANES at a time, blocks in parallel threads.
     """
-    B = X.shape[0]
+    B, nx = X.shape
     Xn = np.empty_like(X)
-    for b in prange(B):
-        work = np.empty(WORK_SHAPE)
-        out = np.empty(S.N_OUT)
-        x = X[b].copy()
-        x_next = np.empty_like(x)
-        p = P[b % P.shape[0]]
-        e = E[b % E.shape[0]]
+    n_blocks = (B + LANES - 1) // LANES
+    for blk in prange(n_blocks):
+        start = blk * LANES
+        n = min(LANES, B - start)
+        Xb = np.zeros((LANES, nx))
+        Xb_next = np.zeros((LANES, nx))
+        Ub = np.zeros((LANES, U.shape[1]))
+        Pm = np.zeros((LANES, P.shape[1]))
+        Em = np.zeros((LANES, E.shape[1]))
+        work = np.zeros((6, LANES, nx))
+        OUT = np.zeros((LANES, S.N_OUT))
+        rec = np.zeros((REC_ROWS, LANES))
+        _gather_rows(X, start, n, Xb)
+        _gather_rows(U, start, n, Ub)
+        _gather_rows(P, start, n, Pm)
+        _gather_rows(E, start, n, Em)
         for _ in range(nsteps):
-            rk4_step_into(x, U[b], p, e, dt, x_next, work, out)
-            x[:] = x_next
-        Xn[b] = x
+            rk4_lanes_into(Xb, Ub, Pm, Em, n, dt, Xb_next, work, OUT, rec)
+            Xb, Xb_next = Xb_next, Xb
+        for lane in range(n):
+            Xn[start + lane] = Xb[lane]
     return Xn
 
 
@@ -134,24 +188,37 @@ def simulate_batch(
 ) -> np.ndarray:
     """Integrate B trajectories from X0 (B, 15) through their input tables U (B, n, 4).
 
-    P is (1 or B, N_PARAMS), E is (1 or B, N_EXT). Returns the states (B, n + 1, 15).
+    Each sample period ``dt`` is split into ``substeps`` RK4 steps. P is (1 or B, N_PARAMS), E is
+    (1 or B, N_EXT). Returns the states (B, n + 1, 15). LANES trajectories at a time, blocks in
+    parallel threads.
     """
-    B = X0.shape[0]
-    n = U.shape[1]
-    nx = X0.shape[1]
-    Xs = np.empty((B, n + 1, nx))
+    B, nx = X0.shape
+    n_t = U.shape[1]
+    Xs = np.empty((B, n_t + 1, nx))
     h = dt / substeps
-    for b in prange(B):
-        work = np.empty(WORK_SHAPE)
-        out = np.empty(S.N_OUT)
-        x = X0[b].copy()
-        x_next = np.empty(nx)
-        p = P[b % P.shape[0]]
-        e = E[b % E.shape[0]]
-        Xs[b, 0] = x
-        for k in range(n):
+    n_blocks = (B + LANES - 1) // LANES
+    for blk in prange(n_blocks):
+        start = blk * LANES
+        n = min(LANES, B - start)
+        Xb = np.zeros((LANES, nx))
+        Xb_next = np.zeros((LANES, nx))
+        Ub = np.zeros((LANES, U.shape[2]))
+        Pm = np.zeros((LANES, P.shape[1]))
+        Em = np.zeros((LANES, E.shape[1]))
+        work = np.zeros((6, LANES, nx))
+        OUT = np.zeros((LANES, S.N_OUT))
+        rec = np.zeros((REC_ROWS, LANES))
+        _gather_rows(X0, start, n, Xb)
+        _gather_rows(P, start, n, Pm)
+        _gather_rows(E, start, n, Em)
+        for lane in range(n):
+            Xs[start + lane, 0] = Xb[lane]
+        for k in range(n_t):
+            for lane in range(n):
+                Ub[lane] = U[start + lane, k]
             for _ in range(substeps):
-                rk4_step_into(x, U[b, k], p, e, h, x_next, work, out)
-                x[:] = x_next
-            Xs[b, k + 1] = x
+                rk4_lanes_into(Xb, Ub, Pm, Em, n, h, Xb_next, work, OUT, rec)
+                Xb, Xb_next = Xb_next, Xb
+            for lane in range(n):
+                Xs[start + lane, k + 1] = Xb[lane]
     return Xs

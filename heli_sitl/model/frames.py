@@ -142,3 +142,39 @@ def quat_to_R(q: np.ndarray) -> np.ndarray:
 def wrap_pi(angle: float) -> float:
     """Angle wrapped to [-pi, pi)."""
     return (angle + math.pi) % (2 * math.pi) - math.pi
+
+
+# --- geodetic <-> flat-earth NED ------------------------------------------------------------------
+# WGS-84 ellipsoid; NED is tangent at a home point, valid for the few kilometres a flight covers.
+WGS84_A = 6378137.0  # semi-major axis [m]
+WGS84_E2 = 6.69437999014e-3  # first eccentricity squared
+
+
+def earth_radii(lat_rad: float) -> tuple[float, float]:
+    """Meridian (R_N) and prime-vertical (R_E) radii of curvature at a latitude [m]."""
+    s = math.sin(lat_rad)
+    d = 1.0 - WGS84_E2 * s * s
+    return WGS84_A * (1.0 - WGS84_E2) / d**1.5, WGS84_A / math.sqrt(d)
+
+
+def ned_to_geodetic(
+    x_n: float, y_n: float, z_n: float, lat0_deg: float, lon0_deg: float, alt0_m: float
+) -> tuple[float, float, float]:
+    """Flat-earth NED [m] around a home (lat0, lon0 [deg], alt0 [m]) to (lat [deg], lon [deg], alt [m])."""
+    lat0 = math.radians(lat0_deg)
+    R_N, R_E = earth_radii(lat0)
+    lat = lat0_deg + math.degrees(x_n / (R_N + alt0_m))
+    lon = lon0_deg + math.degrees(y_n / ((R_E + alt0_m) * math.cos(lat0)))
+    return lat, lon, alt0_m - z_n
+
+
+def geodetic_to_ned(
+    lat_deg: float, lon_deg: float, alt_m: float, lat0_deg: float, lon0_deg: float, alt0_m: float
+) -> tuple[float, float, float]:
+    """Inverse of :func:`ned_to_geodetic`: (lat, lon [deg], alt [m]) to flat-earth NED [m]."""
+    lat0 = math.radians(lat0_deg)
+    R_N, R_E = earth_radii(lat0)
+    dlon = (lon_deg - lon0_deg + 180.0) % 360.0 - 180.0
+    x_n = math.radians(lat_deg - lat0_deg) * (R_N + alt0_m)
+    y_n = math.radians(dlon) * (R_E + alt0_m) * math.cos(lat0)
+    return x_n, y_n, alt0_m - alt_m

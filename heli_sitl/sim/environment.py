@@ -1,0 +1,173 @@
+"""The atmosphere and the wind: ISA standard atmosphere, steady wind, Dryden turbulence.
+
+Frames: NED. Heights in metres; the Dryden forms of MIL-F-8785C are written in feet, as the
+specification does, and converted at the boundary.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import expm
+
+# ISA (ICAO Doc 7488) troposphere constants
+ISA_T0 = 288.15  # sea-level temperature [K]
+ISA_P0 = 101325.0  # sea-level pressure [Pa]
+ISA_LAPSE = 0.0065  # temperature lapse rate [K/m]
+ISA_R = 287.05287  # specific gas constant of dry air [J/(kg K)]
+ISA_G0 = 9.80665  # standard gravity [m/s^2]
+ISA_EXP = ISA_G0 / (ISA_R * ISA_LAPSE)  # 5.25588
+
+FT = 0.3048  # metres per foot
+KNOT = 0.514444  # metres per second per knot
+
+# MIL-F-8785C: wind speed at 20 ft for the named intensities (light 15 kt, moderate 30 kt, severe 45 kt)
+W20_INTENSITY: dict[str, float] = {"light": 15 * KNOT, "moderate": 30 * KNOT, "severe": 45 * KNOT}
+
+
+def isa(h_m: float, dT: float = 0.0) -> tuple[float, float, float]:
+    """ISA troposphere at geopotential altitude h [m]: (temperature [K], pressure [Pa], density [kg/m^3]).
+
+    ``dT`` offsets the temperature (an ISA+dT day) without changing the pressure law.
+    """
+    T_std = ISA_T0 - ISA_LAPSE * h_m
+    p = ISA_P0 * (T_std / ISA_T0) ** ISA_EXP
+    T = T_std + dT
+    return T, p, p / (ISA_R * T)
+
+
+def isa_altitude(p_pa: float) -> float:
+    """Pressure altitude [m] of a static pressure [Pa] (inverse of :func:`isa`)."""
+    return ISA_T0 / ISA_LAPSE * (1.0 - (p_pa / ISA_P0) ** (1.0 / ISA_EXP))
+
+
+def dryden_scales(h_m: float, W20: float) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+    """MIL-F-8785C low-altitude (h < 1000 ft) scale lengths (L_u, L_v, L_w) [m] and intensities [m/s].
+
+    L_w = h, L_u = L_v = h / (0.177 + 0.000823 h)^1.2, sigma_w = 0.1 W20,
+    sigma_u = sigma_v = sigma_w / (0.177 + 0.000823 h)^0.4, with h in feet, clamped to [10, 1000] ft.
+    """
+    h = min(max(h_m / FT, 10.0), 1000.0)
+    k = 0.177 + 0.000823 * h
+    L_w = h * FT
+    L_uv = h / k**1.2 * FT
+    s_w = 0.1 * W20
+    s_uv = s_w / k**0.4
+    return (L_uv, L_uv, L_w), (s_uv, s_uv, s_w)
+
+
+def _dryden_matrices(V: float, L: tuple[float, float, float]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """State-space (A, B, C') of the three Dryden shaping filters driven by unit white noise.
+
+    u: H_u = sqrt(2 L_u / (pi V)) / (1 + T_u s); v, w: H = sqrt(L / (pi V)) (1 + sqrt(3) T s) / (1 + T s)^2,
+    T = L / V (per unit sigma). States: [x_u, x1_v, x2_v, x1_w, x2_w]; C' maps the states to the
+    three gusts (before the sigma scaling).
+    """
+    A = np.zeros((5, 5))
+    B = np.zeros((5, 3))
+    C = np.zeros((3, 5))
+    T_u = L[0] / V
+    A[0, 0] = -1.0 / T_u
+    B[0, 0] = 1.0 / T_u
+    C[0, 0] = math.sqrt(2.0 * L[0] / (math.pi * V))
+    for ch, (i, Lc) in enumerate(((1, L[1]), (3, L[2])), start=1):
+        T = Lc / V
+        A[i, i] = -1.0 / T
+        A[i + 1, i] = 1.0 / T
+        A[i + 1, i + 1] = -1.0 / T
+        B[i, ch] = 1.0 / T
+        K = math.sqrt(Lc / (math.pi * V))
+        C[ch, i] = K * math.sqrt(3.0)
+        C[ch, i + 1] = K * (1.0 - math.sqrt(3.0))
+    return A, B, C
+
+
+class Dryden:
+    """Dryden turbulence, MIL-F-8785C low-altitude form, as seen by a vehicle moving through it.
+
+    The continuous shaping filters are driven by white noise of two-sided intensity pi (so that the
+    one-sided spectra of the specification integrate to sigma^2) and discretized exactly (Van Loan)
+    for the step ``dt``. The discretization is redone when the airspeed V or the height changes by
+    more than 5 %. V is the speed of the vehicle relative to the mean wind, at least ``V_min``
+    (at hover the turbulence is carried past by the mean wind; below V_min the frozen-field
+    assumption gives no meaningful time scale).
+
+    Gust axes: u along the mean wind (north when calm), v to its right, w down.
+    """
+
+    def __init__(self, W20: float, dt: float, rng: np.random.Generator, V_min: float = 1.0) -> None:
+        self.W20 = float(W20)
+        self.dt = float(dt)
+        self.rng = rng
+        self.V_min = float(V_min)
+        self.state = np.zeros(5)
+        self._key: tuple[float, float] | None = None
+        self._Ad = np.eye(5)
+        self._Lq = np.zeros((5, 3))
+        self._C = np.zeros((3, 5))
+        self._sigma = np.zeros(3)
+
+    def _discretize(self, V: float, h: float) -> None:
+        L, sigma = dryden_scales(h, self.W20)
+        A, B, C = _dryden_matrices(V, L)
+        q = math.pi  # two-sided white-noise intensity
+        n = 5
+        M = np.zeros((2 * n, 2 * n))
+        M[:n, :n] = -A
+        M[:n, n:] = q * (B @ B.T)
+        M[n:, n:] = A.T
+        E = expm(M * self.dt)  # Van Loan
+        Ad = E[n:, n:].T
+        Qd = Ad @ E[:n, n:]
+        Qd = 0.5 * (Qd + Qd.T)
+        w, U = np.linalg.eigh(Qd)
+        self._Ad = Ad
+        self._Lq = U * np.sqrt(np.clip(w, 0.0, None))
+        self._C = C
+        self._sigma = np.asarray(sigma)
+        self._key = (V, h)
+
+    def step(self, h_m: float, V: float) -> np.ndarray:
+        """Advance one step; gusts (u_g, v_g, w_g) [m/s] in the gust axes."""
+        V = max(V, self.V_min)
+        h = max(h_m, 10.0 * FT)
+        key = self._key
+        if key is None or abs(V - key[0]) > 0.05 * key[0] or abs(h - key[1]) > 0.05 * key[1]:
+            self._discretize(V, h)
+        self.state = self._Ad @ self.state + self._Lq @ self.rng.standard_normal(5)
+        return self._sigma * (self._C @ self.state)
+
+
+@dataclass(frozen=True)
+class WindConfig:
+    """Steady wind (NED, the velocity of the air [m/s]) and turbulence (W20 [m/s], 0 = none)."""
+
+    steady_ned: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    turbulence_W20: float = 0.0
+
+
+class Wind:
+    """The wind the vehicle flies in: a steady vector plus Dryden turbulence (when W20 > 0)."""
+
+    def __init__(self, config: WindConfig, dt: float, rng: np.random.Generator) -> None:
+        self.config = config
+        self.steady = np.asarray(config.steady_ned, dtype=float)
+        self.dryden = Dryden(config.turbulence_W20, dt, rng) if config.turbulence_W20 > 0 else None
+        self.gust_axes = np.array([0.0, 0.0, 0.0])
+        self.value = self.steady.copy()
+
+    def step(self, height_m: float, v_ned: np.ndarray) -> np.ndarray:
+        """Advance one step for a vehicle at ``height_m`` above ground moving at ``v_ned``; wind NED."""
+        if self.dryden is None:
+            return self.value
+        rel = self.steady - v_ned
+        V = math.hypot(rel[0], rel[1])
+        V = math.sqrt(V * V + rel[2] * rel[2])
+        g = self.dryden.step(height_m, V)
+        self.gust_axes = g
+        chi = math.atan2(self.steady[1], self.steady[0]) if (self.steady[0] or self.steady[1]) else 0.0
+        c, s = math.cos(chi), math.sin(chi)
+        self.value = self.steady + np.array([c * g[0] - s * g[1], s * g[0] + c * g[1], g[2]])
+        return self.value

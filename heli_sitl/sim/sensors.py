@@ -1,0 +1,276 @@
+"""Simulated sensors: IMU (accelerometer, gyro), magnetometer, barometer and GPS. Seeded.
+
+Every sensor is truth plus errors; every random draw comes from the one ``numpy`` Generator given
+to :class:`Sensors`, so the same seed gives the same readings. Error models:
+
+- white noise of a noise density N: one sample at rate f has sigma = N sqrt(f);
+- bias instability: a first-order Gauss-Markov process b_k+1 = a b_k + sigma_b sqrt(1 - a^2) n_k,
+  a = exp(-dt / tau), stationary sigma sigma_b and correlation time tau;
+- turn-on bias: a constant drawn once per run with sigma ``turn_on``.
+
+Defaults are those of hobby-grade parts (see docs/sim.md for the sources):
+IMU InvenSense MPU-6000 class, magnetometer HMC5883L class, barometer MS5611 class, GPS u-blox M8N
+class. Frames: accelerometer, gyro and magnetometer in body axes; GPS in geodetic and NED.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from heli_sitl.model._jit import kernel
+from heli_sitl.model.frames import ned_to_geodetic
+from heli_sitl.sim.environment import isa, isa_altitude
+
+DEG = math.pi / 180.0
+G0 = 9.80665
+
+
+@dataclass(frozen=True)
+class ImuConfig:
+    """IMU errors (per axis). Defaults: InvenSense MPU-6000 product specification (rev 3.4)."""
+
+    rate_hz: float = 250.0
+    gyro_noise_density: float = 0.005 * DEG  # [rad/s/sqrt(Hz)] datasheet rate noise spectral density
+    gyro_bias_instability: float = 15.0 * DEG / 3600.0  # [rad/s] typical Allan-deviation floor
+    gyro_bias_tau: float = 100.0  # [s]
+    gyro_turn_on: float = 0.2 * DEG  # [rad/s] residual after the usual at-rest calibration
+    accel_noise_density: float = 400e-6 * G0  # [m/s^2/sqrt(Hz)] datasheet 400 ug/sqrt(Hz)
+    accel_bias_instability: float = 0.2e-3 * G0  # [m/s^2]
+    accel_bias_tau: float = 100.0  # [s]
+    accel_turn_on: float = 0.05  # [m/s^2] residual after a level calibration (datasheet +-50 mg raw)
+
+
+@dataclass(frozen=True)
+class MagConfig:
+    """Local earth field and magnetometer errors. Field defaults: NUS campus, Singapore."""
+
+    rate_hz: float = 100.0
+    field_nT: float = 41800.0  # total intensity [nT]
+    declination_deg: float = 0.2  # east positive
+    inclination_deg: float = -15.5  # down positive (negative: the field points up, south of the dip equator)
+    noise: float = 0.002  # [gauss] white, HMC5883L noise floor 2 mG
+    turn_on: float = 0.0  # [gauss] residual hard-iron offset after calibration
+
+    def field_ned(self) -> np.ndarray:
+        """The earth field in NED [gauss]."""
+        F = self.field_nT * 1e-5
+        inc, dec = math.radians(self.inclination_deg), math.radians(self.declination_deg)
+        H = F * math.cos(inc)
+        return np.array([H * math.cos(dec), H * math.sin(dec), F * math.sin(inc)])
+
+
+@dataclass(frozen=True)
+class BaroConfig:
+    """Barometer errors: MS5611 class (datasheet RMS 0.012 mbar at OSR 4096; installed noise higher)."""
+
+    rate_hz: float = 50.0
+    noise_hpa: float = 0.03  # white [hPa], about 0.25 m
+    drift_hpa: float = 0.1  # Gauss-Markov sigma [hPa], about 0.85 m
+    drift_tau: float = 300.0  # [s]
+    temperature_offset: float = 0.0  # [K] ISA + dT day
+
+
+@dataclass(frozen=True)
+class GpsConfig:
+    """GPS receiver: u-blox NEO-M8N class (2.5 m CEP, 0.05 m/s velocity accuracy)."""
+
+    rate_hz: float = 5.0
+    latency_s: float = 0.15
+    wander_h: float = 2.0  # [m] Gauss-Markov sigma per horizontal axis
+    wander_v: float = 3.0  # [m] vertical
+    wander_tau: float = 60.0  # [s]
+    noise_h: float = 0.2  # [m] white per horizontal axis
+    noise_v: float = 0.4  # [m]
+    vel_noise_h: float = 0.05  # [m/s] per axis
+    vel_noise_v: float = 0.1  # [m/s]
+    satellites: int = 12
+
+
+@dataclass(frozen=True)
+class Outage:
+    """A GPS fix loss from ``start_s`` for ``duration_s`` seconds of simulated time."""
+
+    start_s: float
+    duration_s: float
+
+
+@dataclass(frozen=True)
+class SensorConfig:
+    imu: ImuConfig = field(default_factory=ImuConfig)
+    mag: MagConfig = field(default_factory=MagConfig)
+    baro: BaroConfig = field(default_factory=BaroConfig)
+    gps: GpsConfig = field(default_factory=GpsConfig)
+    gps_outages: tuple[Outage, ...] = ()
+
+
+@kernel
+def imu_sample(
+    acc: np.ndarray,
+    gyr: np.ndarray,
+    noise: np.ndarray,
+    bias: np.ndarray,
+    c: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """One IMU sample into ``out`` (accel 0:3, gyro 3:6); updates the Gauss-Markov ``bias`` (6).
+
+    ``noise`` holds 12 standard normal draws; ``c`` = (sigma_acc, sigma_gyr, a_acc, q_acc, a_gyr,
+    q_gyr) followed by the turn-on biases (6).
+    """
+    for i in range(3):
+        bias[i] = c[2] * bias[i] + c[3] * noise[6 + i]
+        bias[3 + i] = c[4] * bias[3 + i] + c[5] * noise[9 + i]
+        out[i] = acc[i] + c[6 + i] + bias[i] + c[0] * noise[i]
+        out[3 + i] = gyr[i] + c[9 + i] + bias[3 + i] + c[1] * noise[3 + i]
+
+
+def _gm(tau: float, sigma: float, dt: float) -> tuple[float, float]:
+    """Gauss-Markov coefficients (a, q) for b_k+1 = a b_k + q n_k."""
+    a = math.exp(-dt / tau) if tau > 0 else 0.0
+    return a, sigma * math.sqrt(max(0.0, 1.0 - a * a))
+
+
+@dataclass
+class GpsFix:
+    """One GPS report."""
+
+    time_usec: int
+    lat_deg: float
+    lon_deg: float
+    alt_m: float
+    vel_ned: tuple[float, float, float]
+    eph_m: float
+    epv_m: float
+    fix: bool
+    satellites: int
+
+
+class Sensors:
+    """All sensors of one vehicle; ``sample_*`` are called by the server at their rates."""
+
+    BLOCK = 1024  # IMU noise rows drawn at once
+
+    def __init__(
+        self,
+        config: SensorConfig,
+        period_us: int,
+        home: tuple[float, float, float],
+        rng: np.random.Generator,
+    ) -> None:
+        self.config = config
+        self.rng = rng
+        self.period_us = period_us
+        self.home = home
+        dt = period_us * 1e-6
+        imu = config.imu
+        a_a, q_a = _gm(imu.accel_bias_tau, imu.accel_bias_instability, dt)
+        a_g, q_g = _gm(imu.gyro_bias_tau, imu.gyro_bias_instability, dt)
+        turn_on = np.concatenate(
+            [rng.normal(0.0, imu.accel_turn_on, 3), rng.normal(0.0, imu.gyro_turn_on, 3)]
+        )
+        self._imu_c = np.concatenate(
+            [
+                [
+                    imu.accel_noise_density * math.sqrt(imu.rate_hz),
+                    imu.gyro_noise_density * math.sqrt(imu.rate_hz),
+                ],
+                [a_a, q_a, a_g, q_g],
+                turn_on,
+            ]
+        )
+        self.imu_bias = np.concatenate(
+            [rng.normal(0.0, imu.accel_bias_instability, 3), rng.normal(0.0, imu.gyro_bias_instability, 3)]
+        )
+        self._noise = rng.standard_normal((self.BLOCK, 12))
+        self._row = 0
+        self.imu_out = np.zeros(6)
+        # magnetometer
+        self.mag_field = config.mag.field_ned()
+        self.mag_offset = rng.normal(0.0, config.mag.turn_on, 3) if config.mag.turn_on > 0 else np.zeros(3)
+        # barometer
+        self.baro_a, self.baro_q = _gm(
+            config.baro.drift_tau, config.baro.drift_hpa, 1.0 / config.baro.rate_hz
+        )
+        self.baro_drift = float(rng.normal(0.0, config.baro.drift_hpa)) if config.baro.drift_hpa > 0 else 0.0
+        # GPS: delay line of the true position/velocity, one row per sensor frame
+        g = config.gps
+        self.gps_delay = max(0, round(g.latency_s / dt))
+        self._hist = np.zeros((self.gps_delay + 1, 6))
+        self._hist_n = 0
+        self.gps_a, q = _gm(g.wander_tau, 1.0, 1.0 / g.rate_hz)
+        self.gps_q = q
+        self.gps_wander = rng.normal(0.0, 1.0, 3) * np.array([g.wander_h, g.wander_h, g.wander_v])
+        self.gps_failed = False  # fix loss on command
+        self.outages = tuple(config.gps_outages)
+        self.eph = math.hypot(g.wander_h, g.noise_h) * math.sqrt(2.0)
+        self.epv = math.hypot(g.wander_v, g.noise_v)
+
+    # --- IMU ---------------------------------------------------------------------------------
+    def sample_imu(self, accel_true: np.ndarray, gyro_true: np.ndarray) -> np.ndarray:
+        """Accelerometer (0:3) [m/s^2] and gyro (3:6) [rad/s], body axes."""
+        if self._row == self.BLOCK:
+            self._noise = self.rng.standard_normal((self.BLOCK, 12))
+            self._row = 0
+        imu_sample(accel_true, gyro_true, self._noise[self._row], self.imu_bias, self._imu_c, self.imu_out)
+        self._row += 1
+        return self.imu_out
+
+    # --- magnetometer -------------------------------------------------------------------------
+    def sample_mag(self, R_n_b: np.ndarray) -> np.ndarray:
+        """Magnetic field in body axes [gauss]; ``R_n_b`` the body-to-NED rotation."""
+        m = R_n_b.T @ self.mag_field + self.mag_offset
+        if self.config.mag.noise > 0:
+            m = m + self.rng.normal(0.0, self.config.mag.noise, 3)
+        return m
+
+    # --- barometer ----------------------------------------------------------------------------
+    def sample_baro(self, alt_msl: float) -> tuple[float, float, float]:
+        """(absolute pressure [hPa], pressure altitude [m], temperature [degC]) at ``alt_msl``."""
+        b = self.config.baro
+        T, p, _ = isa(alt_msl, b.temperature_offset)
+        self.baro_drift = self.baro_a * self.baro_drift + self.baro_q * float(self.rng.standard_normal())
+        p_hpa = p / 100.0 + self.baro_drift + b.noise_hpa * float(self.rng.standard_normal())
+        return p_hpa, isa_altitude(p_hpa * 100.0), T - 273.15
+
+    # --- GPS ------------------------------------------------------------------------------------
+    def record_truth(self, pos_ned: np.ndarray, vel_ned: tuple[float, float, float]) -> None:
+        """Remember this frame's true position and velocity for the GPS delay line."""
+        i = self._hist_n % self._hist.shape[0]
+        self._hist[i, :3] = pos_ned
+        self._hist[i, 3:] = vel_ned
+        self._hist_n += 1
+
+    def fix_lost(self, t: float) -> bool:
+        if self.gps_failed:
+            return True
+        return any(o.start_s <= t < o.start_s + o.duration_s for o in self.outages)
+
+    def sample_gps(self, t_us: int) -> GpsFix:
+        """The GPS report due at ``t_us``: the position ``latency_s`` old, with wander and noise."""
+        g = self.config.gps
+        rng = self.rng
+        n = self._hist.shape[0]
+        lag = min(self.gps_delay, self._hist_n - 1)
+        row = self._hist[(self._hist_n - 1 - lag) % n]
+        meas_us = max(0, t_us - lag * self.period_us)
+        scale = np.array([g.wander_h, g.wander_h, g.wander_v])
+        self.gps_wander = self.gps_a * self.gps_wander + self.gps_q * scale * rng.standard_normal(3)
+        noise = np.array([g.noise_h, g.noise_h, g.noise_v]) * rng.standard_normal(3)
+        pos = row[:3] + self.gps_wander + noise
+        vel = row[3:] + np.array([g.vel_noise_h, g.vel_noise_h, g.vel_noise_v]) * rng.standard_normal(3)
+        lat, lon, alt = ned_to_geodetic(pos[0], pos[1], pos[2], *self.home)
+        lost = self.fix_lost(t_us * 1e-6)
+        return GpsFix(
+            time_usec=meas_us,
+            lat_deg=lat,
+            lon_deg=lon,
+            alt_m=alt,
+            vel_ned=(float(vel[0]), float(vel[1]), float(vel[2])),
+            eph_m=self.eph,
+            epv_m=self.epv,
+            fix=not lost,
+            satellites=2 if lost else g.satellites,
+        )

@@ -1,0 +1,684 @@
+"""The lockstep I/O loop of ``heli-sitl sim``: TCP, MAVLink frames, pacing, recording.
+
+The protocol is documented in docs/sim.md. This module only moves messages: the physics is in
+:mod:`vehicle_sim`, the sensor models in :mod:`sensors`, the zenoh publication in :mod:`zenoh_pub`.
+"""
+
+from __future__ import annotations
+
+import math
+import signal
+import socket
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, TextIO
+
+import numpy as np
+
+from heli_sitl.model import state as S
+from heli_sitl.model.frames import R_n_b, euler_to_quat, ned_to_geodetic
+from heli_sitl.model.params import Vehicle
+from heli_sitl.recording import from_model, write_csv
+from heli_sitl.sim import mavlink_io as mio
+from heli_sitl.sim.mavlink_io import mavlink
+from heli_sitl.sim.scenario import Scenario
+from heli_sitl.sim.sensors import Sensors
+from heli_sitl.sim.vehicle_sim import Effect, VehicleSim
+
+DEFAULT_STATE_INTERVAL_US = 20000  # HIL_STATE_QUATERNION when asked with interval 0: 50 Hz
+
+
+@dataclass
+class ServerOptions:
+    host: str = "127.0.0.1"
+    port: int = 4560  # 0: any free port (printed)
+    sysid: int = 1
+    compid: int = 51
+    speed: float | None = None  # None: as fast as possible
+    resend_s: float = 0.2  # wall-clock wait before the pending HIL_SENSOR is sent again
+    duration_s: float | None = None  # stop after this much simulated time
+    tlog: Path | None = None
+    tlog_truth_hz: float = 50.0  # HIL_STATE_QUATERNION written to the tlog at least this often
+    csv: Path | None = None
+    csv_every: int = 1  # one CSV row every N sensor frames
+    vehicle_id: str = "helion"
+    zenoh: bool = True
+    zenoh_connect: list[str] = field(default_factory=list)
+    zenoh_listen: list[str] = field(default_factory=list)
+    state_rate_hz: float = 50.0  # zenoh state, simulated time
+    report_s: float = 10.0  # progress line every this many wall seconds (0: none)
+
+
+STAT_NAMES = (
+    "frames_sent", "lockstep_steps", "freewheel_steps", "resends", "stale_answers", "clamped",
+    "nonfinite", "bad_data", "ignored_messages", "commands", "connections", "disconnects",
+    "send_failures", "touchdowns", "hard_landings", "gps_fix_losses", "diverged",
+)  # fmt: skip
+
+
+def _i(v: float, lo: int, hi: int) -> int:
+    """A finite value rounded and clamped into an integer field's range (NaN becomes 0)."""
+    if not math.isfinite(v):
+        return 0
+    return lo if v < lo else (hi if v > hi else round(v))
+
+
+class SitlServer:
+    """One simulated vehicle served over TCP in lockstep with one autopilot client at a time."""
+
+    def __init__(
+        self,
+        vehicle: Vehicle,
+        scenario: Scenario,
+        seed: int,
+        options: ServerOptions,
+        effects: list[Effect] | None = None,
+        log: TextIO = sys.stderr,
+    ) -> None:
+        self.options = options
+        self.scenario = scenario
+        self.seed = seed
+        self.log = log
+        rng = np.random.default_rng(seed)
+        phys_rng, sens_rng = rng.spawn(2)
+        self.sim = VehicleSim(vehicle, scenario.physics, phys_rng, effects or ())
+        self.period_us = scenario.physics.period_us
+        self.sensors = Sensors(scenario.sensors, self.period_us, scenario.home, sens_rng)
+        self.home = scenario.home
+        self.mav = mio.link(options.sysid, options.compid)
+        self.stats: dict[str, int] = dict.fromkeys(STAT_NAMES, 0)
+        sc = scenario.sensors
+        self._mag_us = round(1e6 / sc.mag.rate_hz)
+        self._baro_us = round(1e6 / sc.baro.rate_hz)
+        self._gps_us: int | None = round(1e6 / sc.gps.rate_hz)
+        self._state_us: int | None = None  # HIL_STATE_QUATERNION off until asked
+        self._log_truth_us = round(1e6 / options.tlog_truth_hz) if options.tlog_truth_hz > 0 else None
+        self._zenoh_state_us = round(1e6 / options.state_rate_hz) if options.state_rate_hz > 0 else None
+        self._next: dict[str, int] = {"mag": 0, "baro": 0, "gps": 0, "hb": 0, "state": 0, "log": 0, "z": 0}
+        self._next_sim_us = 0
+        # inputs as received (after clamping), rotor run after the armed gate
+        self.u = np.zeros(S.N_INPUTS)
+        self.run_cmd = False
+        self.armed = False
+        self.lockstep = False  # becomes True at the first HIL_ACTUATOR_CONTROLS
+        self.last_answered_us = -1
+        self.pending: bytes = b""  # the last HIL_SENSOR sent
+        self.sock: socket.socket | None = None
+        self.listener: socket.socket | None = None
+        self.port = options.port
+        self._stop = False
+        self._gps_was_lost = False
+        self._last_gps_fix = True
+        self._mag = np.zeros(3)
+        self._baro = (0.0, 0.0, 0.0)
+        self._extra: list[bytes] = []  # event messages for the next frame
+        self._frame_bufs: list[bytes] = []
+        # lockstep real-time factor: simulated and wall time spent in lockstep
+        self._rtf_sim_us = 0
+        self._rtf_wall = 0.0
+        self._pace_wall = 0.0
+        self._pace_us = 0
+        self._report_wall = 0.0
+        # recording
+        self.tlog = mio.TlogWriter(options.tlog, int(time.time() * 1e6)) if options.tlog else None
+        self._csv_rows: list[np.ndarray] = []
+        self.zenoh = None
+        if options.zenoh:
+            from heli_sitl.sim.zenoh_pub import ZenohPublisher
+
+            self.zenoh = ZenohPublisher(options.zenoh_connect, options.zenoh_listen, log=log)
+        self._frame_now()  # the frame at t = 0, ready to send
+
+    # --- public ----------------------------------------------------------------------------------
+    def stop(self) -> None:
+        """Ask the loop to end (safe from a signal handler or another thread)."""
+        self._stop = True
+
+    @property
+    def rtf(self) -> float:
+        """Achieved real-time factor while in lockstep (simulated / wall time)."""
+        return self._rtf_sim_us * 1e-6 / self._rtf_wall if self._rtf_wall > 0 else 0.0
+
+    def summary(self) -> dict[str, Any]:
+        d: dict[str, Any] = {"sim_time_s": self.sim.t_us * 1e-6, "rtf": round(self.rtf, 2)}
+        d.update(self.stats)
+        if self.zenoh is not None:
+            d["zenoh_published"] = self.zenoh.published
+            d["zenoh_dropped"] = self.zenoh.dropped
+        return d
+
+    def bind(self) -> int:
+        """Open the listening socket; returns the port."""
+        ls = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        ls.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        ls.bind((self.options.host, self.options.port))
+        ls.listen(2)
+        self.listener = ls
+        self.port = ls.getsockname()[1]
+        return self.port
+
+    def serve(self) -> dict[str, Any]:
+        """Run until stopped or the duration is flown; returns the summary."""
+        if self.listener is None:
+            self.bind()
+        self._say(
+            f"listening on {self.options.host}:{self.port} (vehicle id {self.options.vehicle_id}, "
+            f"seed {self.seed}, speed {self.options.speed or 'max'})"
+        )
+        try:
+            while not self._done():
+                if self.sock is None:
+                    self._wait_for_client()
+                elif self.lockstep:
+                    self._lockstep_loop()
+                else:
+                    self._freewheel_loop()
+        finally:
+            self._close()
+        s = self.summary()
+        self._say(f"simulated {s['sim_time_s']:.3f} s, real-time factor {s['rtf']:.1f}x in lockstep")
+        return s
+
+    # --- connection handling -----------------------------------------------------------------------
+    def _say(self, text: str) -> None:
+        print(f"heli-sitl sim: {text}", file=self.log, flush=True)
+
+    def _done(self) -> bool:
+        d = self.options.duration_s
+        return self._stop or (d is not None and self.sim.t_us >= round(d * 1e6))
+
+    def _wait_for_client(self) -> None:
+        assert self.listener is not None
+        self.listener.settimeout(0.5)
+        try:
+            conn, addr = self.listener.accept()
+        except TimeoutError:
+            self._publish_sim()
+            return
+        except OSError:
+            if self._stop:
+                return
+            raise
+        self._attach(conn, addr)
+
+    def _attach(self, conn: socket.socket, addr: Any) -> None:
+        if self.sock is not None:
+            self._say("a new client replaces the connected one")
+            self._detach()
+        conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        conn.settimeout(self.options.resend_s)
+        self.sock = conn
+        self.stats["connections"] += 1
+        self.mav = mio.link(self.options.sysid, self.options.compid)  # fresh parser state
+        self._say(f"client connected from {addr[0]}:{addr[1]}")
+        self._pace_wall, self._pace_us = time.perf_counter(), self.sim.t_us
+        self._send(self._frame_bufs)  # the pending frame at once (frozen time resumes here)
+
+    def _detach(self) -> None:
+        if self.sock is not None:
+            try:
+                self.sock.close()
+            except OSError:
+                pass
+            self.sock = None
+
+    def _check_new_client(self) -> None:
+        """Accept a waiting connection without blocking (a restarted autopilot replaces the old)."""
+        assert self.listener is not None
+        self.listener.setblocking(False)
+        try:
+            conn, addr = self.listener.accept()
+        except (BlockingIOError, InterruptedError):
+            return
+        finally:
+            self.listener.setblocking(True)
+        self._attach(conn, addr)
+
+    def _close(self) -> None:
+        self._detach()
+        if self.listener is not None:
+            self.listener.close()
+            self.listener = None
+        if self.tlog is not None:
+            self.tlog.close()
+        if self.options.csv is not None:
+            self._write_csv()
+        if self.zenoh is not None:
+            self._publish_sim()
+            self.zenoh.close()
+
+    # --- the loops ---------------------------------------------------------------------------------
+    def _recv(self) -> bytes | None:
+        """Bytes from the client; b"" on timeout, None when the client is gone."""
+        assert self.sock is not None
+        try:
+            data = self.sock.recv(65536)
+        except TimeoutError:
+            return b""
+        except OSError:
+            data = b""
+            self._lost_client()
+            return None
+        if not data:
+            self._lost_client()
+            return None
+        return data
+
+    def _lost_client(self) -> None:
+        self.stats["disconnects"] += 1
+        self._say(f"client disconnected at t = {self.sim.t_us * 1e-6:.3f} s; vehicle frozen")
+        self._detach()
+        self._publish_sim()
+
+    def _lockstep_loop(self) -> None:
+        """Advance one period per answer to the pending frame; re-send the frame on a silent client."""
+        sock = self.sock
+        assert sock is not None
+        sock.settimeout(self.options.resend_s)
+        checks = 0
+        t_wall = time.perf_counter()
+        while self.sock is sock and not self._done():
+            data = self._recv()
+            now = time.perf_counter()
+            if data is None:
+                break
+            if not data:
+                self._rtf_wall += now - t_wall
+                t_wall = now
+                self.stats["resends"] += 1
+                self._send([self.pending])
+                self._check_new_client()
+                self._progress()
+                continue
+            self._handle(data)
+            now = time.perf_counter()
+            self._rtf_wall += now - t_wall
+            t_wall = now
+            checks += 1
+            if checks >= 256:
+                checks = 0
+                self._check_new_client()
+                self._progress()
+
+    def _freewheel_loop(self) -> None:
+        """Frames flow at the pace of the clock until the first actuator message arrives."""
+        sock = self.sock
+        assert sock is not None
+        speed = self.options.speed or 1.0
+        while self.sock is sock and not self.lockstep and not self._done():
+            due = self._pace_wall + (self.sim.t_us + self.period_us - self._pace_us) * 1e-6 / speed
+            wait = due - time.perf_counter()
+            if wait > 0:
+                sock.settimeout(wait)
+                data = self._recv()
+                if data is None:
+                    return
+                if data:
+                    self._handle(data)
+                    continue
+            if self.lockstep:
+                return
+            self._advance()
+            self.stats["freewheel_steps"] += 1
+            self._send(self._frame_bufs)
+            self._progress()
+
+    def _progress(self) -> None:
+        r = self.options.report_s
+        now = time.perf_counter()
+        if r > 0 and now - self._report_wall >= r:
+            if self._report_wall > 0:
+                self._say(f"t = {self.sim.t_us * 1e-6:.1f} s, real-time factor {self.rtf:.1f}x")
+            self._report_wall = now
+        if self.zenoh is not None and self.sock is None:
+            self._publish_sim()
+
+    # --- incoming messages -------------------------------------------------------------------------
+    def _handle(self, data: bytes) -> None:
+        try:
+            msgs = self.mav.parse_buffer(data)
+        except Exception:  # pymavlink raises on some malformed frames even when robust
+            self.stats["bad_data"] += 1
+            self.mav = mio.link(self.options.sysid, self.options.compid)
+            return
+        if not msgs:
+            return
+        for msg in msgs:
+            mid = msg.get_msgId()
+            if mid == mio.MSG_HIL_ACTUATOR_CONTROLS:
+                self._on_actuator(msg)
+            elif mid == mavlink.MAVLINK_MSG_ID_COMMAND_LONG:
+                self._on_command(msg)
+            elif mid < 0:
+                self.stats["bad_data"] += 1
+            else:
+                self.stats["ignored_messages"] += 1
+            if self.sock is None:
+                return
+
+    def _on_actuator(self, msg: Any) -> None:
+        if self.tlog is not None:
+            self.tlog.write(self.sim.t_us, msg.get_msgbuf())
+        t = msg.time_usec
+        if t != 0 and t == self.last_answered_us:
+            self.stats["stale_answers"] += 1
+            return
+        c = msg.controls
+        u = self.u
+        for i in range(4):
+            v = c[i]
+            if not math.isfinite(v):
+                self.stats["nonfinite"] += 1
+            elif v > 1.0 or v < -1.0:
+                self.stats["clamped"] += 1
+                u[i] = 1.0 if v > 1.0 else -1.0
+            else:
+                u[i] = v
+        v = c[4]
+        if math.isfinite(v):
+            self.run_cmd = v >= 0.5
+        else:
+            self.stats["nonfinite"] += 1
+        self.armed = bool(msg.mode & mio.ARMED)
+        if not self.lockstep:
+            self.lockstep = True
+            self._say(f"lockstep from t = {self.sim.t_us * 1e-6:.3f} s")
+        self.last_answered_us = self.sim.t_us
+        self.stats["lockstep_steps"] += 1
+        self._pace()
+        self._advance()
+        self._send(self._frame_bufs)
+
+    def _on_command(self, msg: Any) -> None:
+        if self.tlog is not None:
+            self.tlog.write(self.sim.t_us, msg.get_msgbuf())
+        if msg.target_system not in (0, self.options.sysid):
+            self.stats["ignored_messages"] += 1
+            return
+        self.stats["commands"] += 1
+        cmd = msg.command
+        result = mavlink.MAV_RESULT_UNSUPPORTED
+        if cmd == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
+            result = self._set_interval(msg.param1, msg.param2)
+        elif cmd == mavlink.MAV_CMD_INJECT_FAILURE:
+            if msg.param1 == mavlink.FAILURE_UNIT_SENSOR_GPS and msg.param2 in (
+                mavlink.FAILURE_TYPE_OK,
+                mavlink.FAILURE_TYPE_OFF,
+            ):
+                self.sensors.gps_failed = msg.param2 == mavlink.FAILURE_TYPE_OFF
+                result = mavlink.MAV_RESULT_ACCEPTED
+        ack = self.mav.command_ack_encode(cmd, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
+        self._send([ack.pack(self.mav)])
+
+    def _set_interval(self, msg_id: float, interval_us: float) -> int:
+        if not (math.isfinite(msg_id) and math.isfinite(interval_us)):
+            return mavlink.MAV_RESULT_DENIED
+        mid = int(msg_id)
+        if interval_us < 0:
+            value: int | None = None
+        elif interval_us == 0:
+            value = DEFAULT_STATE_INTERVAL_US if mid == mio.MSG_HIL_STATE_QUATERNION else 200000
+        else:
+            value = max(1, round(interval_us / self.period_us)) * self.period_us
+        if mid == mio.MSG_HIL_STATE_QUATERNION:
+            self._state_us = value
+            self._next["state"] = self.sim.t_us + self.period_us
+        elif mid == mio.MSG_HIL_GPS:
+            self._gps_us = value
+            self._next["gps"] = self.sim.t_us + self.period_us
+        else:
+            return mavlink.MAV_RESULT_DENIED
+        return mavlink.MAV_RESULT_ACCEPTED
+
+    # --- stepping ------------------------------------------------------------------------------------
+    def _pace(self) -> None:
+        """Hold simulated time to ``speed`` times the wall clock (no-op at --speed max)."""
+        speed = self.options.speed
+        if speed is None:
+            return
+        due = self._pace_wall + (self.sim.t_us + self.period_us - self._pace_us) * 1e-6 / speed
+        now = time.perf_counter()
+        if due > now:
+            time.sleep(due - now)
+        elif now - due > 0.1:  # far behind (a stall): re-anchor instead of racing to catch up
+            self._pace_wall, self._pace_us = now, self.sim.t_us
+
+    def _advance(self) -> None:
+        sim = self.sim
+        sim.set_inputs(self.u, self.run_cmd and self.armed)
+        x_prev = sim.x.copy()
+        t_prev = sim.t_us
+        event = sim.advance()
+        if not np.all(np.isfinite(sim.x)):
+            # an input sequence drove the model outside its domain; hold the last good state
+            self.stats["diverged"] += 1
+            sim.x[:] = x_prev
+        if self.options.csv is not None and (t_prev // self.period_us) % self.options.csv_every == 0:
+            self._csv_rows.append(
+                np.concatenate([[t_prev * 1e-6], self.u, x_prev, sim.out_start[S.O_A_X : S.O_A_Z + 1]])
+            )
+        if event is not None:
+            self.stats["touchdowns"] += 1
+            hard = " (hard landing)" if event.hard else ""
+            text = f"touchdown at {event.sink_rate:.2f} m/s{hard}"
+            if event.hard:
+                self.stats["hard_landings"] += 1
+            self._statustext(text, mavlink.MAV_SEVERITY_WARNING if event.hard else mavlink.MAV_SEVERITY_INFO)
+        self._rtf_sim_us += self.period_us if self.lockstep else 0
+        self._frame_now()
+
+    def _statustext(self, text: str, severity: int) -> None:
+        self._say(f"t = {self.sim.t_us * 1e-6:.3f} s: {text}")
+        self._extra.append(self.mav.statustext_encode(severity, text[:50].encode()).pack(self.mav))
+
+    # --- the outgoing frame --------------------------------------------------------------------------
+    def _frame_now(self) -> None:
+        """Build the messages of the current frame into ``_frame_bufs`` (HIL_SENSOR last)."""
+        sim, sens, mav = self.sim, self.sensors, self.mav
+        t_us = sim.t_us
+        x = sim.x
+        nxt = self._next
+        bufs = self._extra
+        self._extra = []
+        v_ned = sim.v_ned()
+        sens.record_truth(x[0:3], v_ned)
+        if t_us >= nxt["hb"]:
+            nxt["hb"] += 1000000
+            bufs.append(
+                mav.heartbeat_encode(
+                    mavlink.MAV_TYPE_HELICOPTER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE
+                ).pack(mav)
+            )
+        if self._gps_us is not None and t_us >= nxt["gps"]:
+            nxt["gps"] = (
+                t_us + self._gps_us if nxt["gps"] + self._gps_us <= t_us else nxt["gps"] + self._gps_us
+            )
+            bufs.append(self._gps_message(t_us))
+        state_link = self._state_us is not None and t_us >= nxt["state"]
+        state_log = self.tlog is not None and self._log_truth_us is not None and t_us >= nxt["log"]
+        if state_link or state_log:
+            buf = self._state_message(t_us, v_ned)
+            if state_link:
+                nxt["state"] += self._state_us  # type: ignore[operator]
+                if nxt["state"] <= t_us:
+                    nxt["state"] = t_us + self._state_us  # type: ignore[operator]
+                bufs.append(buf)
+            elif self.tlog is not None:
+                self.tlog.write(t_us, buf)
+            if state_log:
+                nxt["log"] += self._log_truth_us  # type: ignore[operator]
+        imu = sens.sample_imu(sim.accel, x[S.P : S.R + 1])
+        flags = mio.ACCEL_BITS | mio.GYRO_BITS
+        if t_us >= nxt["mag"]:
+            nxt["mag"] += self._mag_us
+            flags |= mio.MAG_BITS
+            self._mag = sens.sample_mag(R_n_b(x[S.PHI], x[S.THETA], x[S.PSI]))
+        if t_us >= nxt["baro"]:
+            nxt["baro"] += self._baro_us
+            flags |= mio.BARO_BITS
+            self._baro = sens.sample_baro(self.home[2] - x[S.Z_N])
+        m, b = self._mag, self._baro
+        self.pending = mav.hil_sensor_encode(
+            t_us, imu[0], imu[1], imu[2], imu[3], imu[4], imu[5], m[0], m[1], m[2],
+            b[0], 0.0, b[1], b[2], flags, 0,
+        ).pack(mav)  # fmt: skip
+        bufs.append(self.pending)
+        self._frame_bufs = bufs
+        if self.zenoh is not None:
+            zn = self._zenoh_state_us
+            if zn is not None and t_us >= nxt["z"]:
+                nxt["z"] += zn
+                self._publish_state(t_us, v_ned)
+            if t_us % 1000000 == 0:
+                self._publish_sim()
+
+    def _send(self, bufs: list[bytes]) -> None:
+        sock = self.sock
+        if sock is None:
+            return
+        data = b"".join(bufs)
+        try:
+            sock.sendall(data)
+        except OSError:  # timeout (a client that does not read) or a broken connection
+            self.stats["send_failures"] += 1
+            self._lost_client()
+            return
+        self.stats["frames_sent"] += 1
+        if self.tlog is not None:
+            t = self.sim.t_us
+            for b in bufs:
+                self.tlog.write(t, b)
+
+    def _gps_message(self, t_us: int) -> bytes:
+        fix = self.sensors.sample_gps(t_us)
+        if fix.fix != self._last_gps_fix:
+            self._last_gps_fix = fix.fix
+            if not fix.fix:
+                self.stats["gps_fix_losses"] += 1
+            self._statustext(
+                "GPS fix lost" if not fix.fix else "GPS fix regained", mavlink.MAV_SEVERITY_WARNING
+            )
+        vn, ve, vd = fix.vel_ned
+        gs = math.hypot(vn, ve)
+        cog = _i(math.degrees(math.atan2(ve, vn)) % 360.0 * 100.0, 0, 35999) if gs > 0.5 else 65535
+        fix_type = 3 if fix.fix else 1
+        return self.mav.hil_gps_encode(
+            fix.time_usec, fix_type, _i(fix.lat_deg * 1e7, -(2**31), 2**31 - 1),
+            _i(fix.lon_deg * 1e7, -(2**31), 2**31 - 1), _i(fix.alt_m * 1000.0, -(2**31), 2**31 - 1),
+            _i(fix.eph_m * 100.0, 0, 65535) if fix.fix else 65535,
+            _i(fix.epv_m * 100.0, 0, 65535) if fix.fix else 65535,
+            _i(gs * 100.0, 0, 65534), _i(vn * 100.0, -32768, 32767), _i(ve * 100.0, -32768, 32767),
+            _i(vd * 100.0, -32768, 32767), cog, fix.satellites, 0, 0,
+        ).pack(self.mav)  # fmt: skip
+
+    def _state_message(self, t_us: int, v_ned: tuple[float, float, float]) -> bytes:
+        x = self.sim.x
+        q = euler_to_quat(x[S.PHI], x[S.THETA], x[S.PSI])
+        lat, lon, alt = ned_to_geodetic(x[S.X_N], x[S.Y_N], x[S.Z_N], *self.home)
+        a = self.sim.accel * (1000.0 / 9.80665)
+        air = np.asarray(v_ned) - self.sim.e[S.WIND_N : S.WIND_D + 1]
+        tas = _i(float(np.linalg.norm(air)) * 100.0, 0, 65535)
+        return self.mav.hil_state_quaternion_encode(
+            t_us, [float(c) for c in q], x[S.P], x[S.Q], x[S.R],
+            _i(lat * 1e7, -(2**31), 2**31 - 1), _i(lon * 1e7, -(2**31), 2**31 - 1),
+            _i(alt * 1000.0, -(2**31), 2**31 - 1),
+            _i(v_ned[0] * 100.0, -32768, 32767), _i(v_ned[1] * 100.0, -32768, 32767),
+            _i(v_ned[2] * 100.0, -32768, 32767), tas, tas,
+            _i(a[0], -32768, 32767), _i(a[1], -32768, 32767), _i(a[2], -32768, 32767),
+        ).pack(self.mav)  # fmt: skip
+
+    # --- zenoh -----------------------------------------------------------------------------------------
+    def _publish_state(self, t_us: int, v_ned: tuple[float, float, float]) -> None:
+        assert self.zenoh is not None
+        sim = self.sim
+        snap = (
+            t_us, sim.x.copy(), self.u.copy(), sim.omega, sim.e[S.WIND_N : S.WIND_D + 1].copy(),
+            sim.on_ground, sim.accel.copy(), v_ned, self.run_cmd and self.armed, self.armed,
+        )  # fmt: skip
+        home, omega_nom = self.home, float(sim.vehicle["Omega_mr"])
+        self.zenoh.offer(
+            f"heli_sitl/{self.options.vehicle_id}/state", lambda: state_json(snap, home, omega_nom)
+        )
+
+    def _publish_sim(self) -> None:
+        if self.zenoh is None:
+            return
+        d = self.summary()
+        d.update(
+            time_usec=self.sim.t_us,
+            connected=self.sock is not None,
+            lockstep=self.lockstep,
+            speed=self.options.speed or "max",
+            seed=self.seed,
+            sensors={
+                "imu_rate_hz": 1e6 / self.period_us,
+                "gps_fix": not self.sensors.fix_lost(self.sim.t),
+                "gps_satellites": 0
+                if self.sensors.fix_lost(self.sim.t)
+                else self.scenario.sensors.gps.satellites,
+                "gps_failed_by_command": self.sensors.gps_failed,
+                "accel_bias": [float(v) for v in self.sensors.imu_bias[:3]],
+                "gyro_bias": [float(v) for v in self.sensors.imu_bias[3:]],
+                "baro_drift_hpa": self.sensors.baro_drift,
+            },
+            touchdowns=[
+                {"t": e.t, "sink_rate": e.sink_rate, "hard": e.hard} for e in self.sim.touchdowns[-10:]
+            ],
+        )
+        self.zenoh.offer(f"heli_sitl/{self.options.vehicle_id}/sim", lambda: d)
+
+    # --- CSV -------------------------------------------------------------------------------------------
+    def _write_csv(self) -> None:
+        assert self.options.csv is not None
+        rows = np.array(self._csv_rows) if self._csv_rows else np.zeros((0, 1 + 4 + S.N_STATES + 3))
+        rec = from_model(rows[:, 0], rows[:, 1:5], rows[:, 5 : 5 + S.N_STATES], rows[:, 5 + S.N_STATES :])
+        write_csv(rec, self.options.csv)
+        self._say(f"wrote {len(rec)} rows of ground truth to {self.options.csv}")
+
+
+def state_json(
+    snap: tuple[Any, ...], home: tuple[float, float, float], omega_nominal: float
+) -> dict[str, Any]:
+    """The JSON of ``heli_sitl/<id>/state`` from a snapshot (built off the lockstep path)."""
+    t_us, x, u, omega, wind, on_ground, accel, v_ned, run, armed = snap
+    lat, lon, alt = ned_to_geodetic(x[S.X_N], x[S.Y_N], x[S.Z_N], *home)
+    q = euler_to_quat(x[S.PHI], x[S.THETA], x[S.PSI])
+    return {
+        "time_usec": int(t_us),
+        "t": t_us * 1e-6,
+        "ned": [float(x[S.X_N]), float(x[S.Y_N]), float(x[S.Z_N])],
+        "lat": lat,
+        "lon": lon,
+        "alt": alt,
+        "height": float(-x[S.Z_N]),
+        "vel_body": [float(x[S.U]), float(x[S.V]), float(x[S.W])],
+        "vel_ned": [float(v) for v in v_ned],
+        "quat": [float(c) for c in q],
+        "euler": [float(x[S.PHI]), float(x[S.THETA]), float(x[S.PSI])],
+        "rates": [float(x[S.P]), float(x[S.Q]), float(x[S.R])],
+        "flapping": [float(x[S.A_S]), float(x[S.B_S])],
+        "inputs": dict(zip(S.INPUT_NAMES, (float(v) for v in u), strict=True)),
+        "rotor_run": bool(run),
+        "armed": bool(armed),
+        "omega_ratio": float(omega),
+        "omega_mr": float(omega) * omega_nominal,
+        "wind_ned": [float(v) for v in wind],
+        "accel": [float(v) for v in accel],
+        "on_ground": bool(on_ground),
+    }
+
+
+def run_server(server: SitlServer) -> dict[str, Any]:
+    """Serve with SIGTERM/SIGINT ending the run cleanly (recordings written)."""
+
+    def _stop(signum: int, frame: Any) -> None:
+        server.stop()
+
+    old = {s: signal.signal(s, _stop) for s in (signal.SIGTERM, signal.SIGINT)}
+    try:
+        return server.serve()
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)

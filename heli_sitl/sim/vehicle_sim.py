@@ -1,0 +1,246 @@
+"""Physics stepping of the simulated vehicle: the model composed with ground, rotor speed and wind.
+
+No I/O here. One call to :meth:`VehicleSim.advance` moves the vehicle by one sensor period with the
+inputs held (zero-order hold), in ``substeps`` RK4 steps of the model ``x_dot = f(x, u, p, e)``:
+
+- e[wind_n..wind_d]: steady wind plus Dryden turbulence (``environment``), updated once a period;
+- e[omega_ratio]: the rotor speed from the spool-up model (``rotor``), updated once a period;
+- e[dX..dN]: the skid contact force and moment (``ground``), re-evaluated at every RK4 stage
+  (contact is the stiffest part of the system);
+- effects: optional physics components, objects with ``apply(t, x, u, e) -> (u, e)`` (called at
+  the start of every period, may change the inputs and the exogenous vector held over it) and
+  ``advance(t, dt, x, u)`` (called after the period with the new state).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from heli_sitl.model import state as S
+from heli_sitl.model._jit import kernel
+from heli_sitl.model.dynamics import derivatives
+from heli_sitl.model.frames import body_to_ned
+from heli_sitl.model.params import Vehicle
+from heli_sitl.sim import ground, rotor
+from heli_sitl.sim.environment import Wind, WindConfig
+
+
+class Effect(Protocol):
+    """An optional physics component acting on the vehicle each period."""
+
+    def apply(
+        self, t: float, x: np.ndarray, u: np.ndarray, e: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]: ...
+
+    def advance(self, t: float, dt: float, x: np.ndarray, u: np.ndarray) -> None: ...
+
+
+@kernel
+def _deriv_contact(
+    x: np.ndarray,
+    u: np.ndarray,
+    p: np.ndarray,
+    e: np.ndarray,
+    gp: np.ndarray,
+    e_work: np.ndarray,
+    F: np.ndarray,
+    x_dot: np.ndarray,
+    out: np.ndarray,
+) -> int:
+    """Model derivative with the skid contact force added to e[dX..dN]."""
+    n = ground.contact(x, gp, F)
+    for i in range(e.shape[0]):
+        e_work[i] = e[i]
+    e_work[S.DX] += F[0]
+    e_work[S.DY] += F[1]
+    e_work[S.DZ] += F[2]
+    e_work[S.DL] += F[3]
+    e_work[S.DM] += F[4]
+    e_work[S.DN] += F[5]
+    derivatives(x, u, p, e_work, x_dot, out)
+    return n
+
+
+@kernel
+def advance_period(
+    x: np.ndarray,
+    u: np.ndarray,
+    p: np.ndarray,
+    e: np.ndarray,
+    gp: np.ndarray,
+    dt: float,
+    substeps: int,
+    out_start: np.ndarray,
+    out_end: np.ndarray,
+    work: np.ndarray,
+) -> int:
+    """Advance ``x`` in place by ``dt`` in ``substeps`` RK4 steps with ground contact.
+
+    ``out_start`` receives the model outputs at the start (with ``u``), ``out_end`` at the end of
+    the period (with ``u`` still held: what the accelerometer reads at the new time). ``work`` is a
+    (9, 15) scratch array. Returns the number of contact points touching at the end.
+    """
+    k1, k2, k3, k4, tmp = work[0], work[1], work[2], work[3], work[4]
+    e_work = work[5, : e.shape[0]]
+    F = work[6, :6]
+    scratch = work[7]
+    n = x.shape[0]
+    h = dt / substeps
+    for j in range(substeps):
+        if j == 0:
+            _deriv_contact(x, u, p, e, gp, e_work, F, k1, out_start)
+        else:
+            _deriv_contact(x, u, p, e, gp, e_work, F, k1, scratch)
+        for i in range(n):
+            tmp[i] = x[i] + 0.5 * h * k1[i]
+        _deriv_contact(tmp, u, p, e, gp, e_work, F, k2, scratch)
+        for i in range(n):
+            tmp[i] = x[i] + 0.5 * h * k2[i]
+        _deriv_contact(tmp, u, p, e, gp, e_work, F, k3, scratch)
+        for i in range(n):
+            tmp[i] = x[i] + h * k3[i]
+        _deriv_contact(tmp, u, p, e, gp, e_work, F, k4, scratch)
+        for i in range(n):
+            x[i] = x[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+    return _deriv_contact(x, u, p, e, gp, e_work, F, k1, out_end)
+
+
+@dataclass
+class Touchdown:
+    """A touchdown: simulated time [s], sink rate at contact [m/s], and whether it was hard."""
+
+    t: float
+    sink_rate: float
+    hard: bool
+
+
+@dataclass
+class StartPose:
+    """Where the vehicle starts, resting on its skids: NED position [m] and heading [rad]."""
+
+    north: float = 0.0
+    east: float = 0.0
+    heading: float = 0.0
+
+
+@dataclass
+class PhysicsConfig:
+    period_us: int = 4000
+    substeps: int = 2
+    start: StartPose = field(default_factory=StartPose)
+    wind: WindConfig = field(default_factory=WindConfig)
+    skids: ground.SkidConfig = field(default_factory=ground.SkidConfig)
+    rotor: rotor.RotorConfig = field(default_factory=rotor.RotorConfig)
+
+
+class VehicleSim:
+    """The simulated vehicle: state, held inputs, rotor speed, wind, ground contact; no I/O.
+
+    Time is kept as an integer frame count; ``t_us`` is ``frame * period_us``.
+    """
+
+    def __init__(
+        self,
+        vehicle: Vehicle,
+        config: PhysicsConfig,
+        rng: np.random.Generator,
+        effects: Sequence[Effect] = (),
+    ) -> None:
+        self.vehicle = vehicle
+        self.config = config
+        self.p = vehicle.p
+        self.gp = config.skids.vector()
+        self.dt = config.period_us * 1e-6
+        self.substeps = int(config.substeps)
+        self.effects = list(effects)
+        self.wind = Wind(config.wind, self.dt, rng)
+        self.frame = 0
+        m, g = vehicle["m"], vehicle["g"]
+        self.x = S.state_from(
+            x_n=config.start.north,
+            y_n=config.start.east,
+            z_n=config.skids.rest_height(m, g),
+            psi=config.start.heading,
+        )
+        self.u = np.zeros(S.N_INPUTS)  # servo commands as received
+        self.run = False  # rotor run command (after the armed gate)
+        self.omega = 0.0
+        self.e = S.ext_neutral()
+        self.e[S.OMEGA_RATIO] = 0.0
+        self.e[S.WIND_N : S.WIND_D + 1] = self.wind.value
+        self._u_eff = np.zeros(S.N_INPUTS)
+        self.out_start = np.zeros(S.N_OUT)  # outputs at the start of the last period (CSV row)
+        self.out = np.zeros(S.N_OUT)  # outputs now (accelerometer truth)
+        self._work = np.zeros((9, max(S.N_STATES, S.N_EXT)))
+        self.touching = 0
+        self.touchdowns: list[Touchdown] = []
+        # the resting state: the outputs at rest (accelerometer -g), contact established
+        self.touching = advance_period(
+            self.x.copy(), self._u_eff, self.p, self.e, self.gp, 0.0, 1, self.out_start, self.out, self._work
+        )
+        self._was_touching = self.touching > 0
+
+    @property
+    def t_us(self) -> int:
+        return self.frame * self.config.period_us
+
+    @property
+    def t(self) -> float:
+        return self.frame * self.dt
+
+    @property
+    def on_ground(self) -> bool:
+        return self.touching > 0
+
+    @property
+    def accel(self) -> np.ndarray:
+        """True specific force at the CG now, body axes [m/s^2]."""
+        return self.out[S.O_A_X : S.O_A_Z + 1]
+
+    def v_ned(self) -> tuple[float, float, float]:
+        x = self.x
+        return body_to_ned(x[S.U], x[S.V], x[S.W], x[S.PHI], x[S.THETA], x[S.PSI])
+
+    def set_inputs(self, u: np.ndarray, run: bool) -> None:
+        """Hold servo inputs ``u`` (4) and the rotor run command from now on."""
+        self.u[:] = u
+        self.run = bool(run)
+
+    def advance(self) -> Touchdown | None:
+        """One sensor period of physics; returns a touchdown event if one happened in it."""
+        x = self.x
+        t = self.t
+        self.omega = rotor.spool(self.omega, self.run, self.dt, self.config.rotor)
+        v_ned = np.array(self.v_ned())
+        self.e[S.WIND_N : S.WIND_D + 1] = self.wind.step(-x[S.Z_N] - self.config.skids.height, v_ned)
+        self.e[S.OMEGA_RATIO] = self.omega
+        u_eff = self._u_eff
+        u_eff[:] = self.u
+        k = rotor.cyclic_authority(self.omega)
+        u_eff[S.DELTA_LAT] *= k
+        u_eff[S.DELTA_LON] *= k
+        e = self.e
+        if self.effects:
+            e = e.copy()
+            for eff in self.effects:
+                u_eff, e = eff.apply(t, x, u_eff, e)
+            u_eff = np.ascontiguousarray(u_eff, dtype=np.float64)
+            e = np.ascontiguousarray(e, dtype=np.float64)
+        sink = v_ned[2]
+        self.touching = advance_period(
+            x, u_eff, self.p, e, self.gp, self.dt, self.substeps, self.out_start, self.out, self._work
+        )
+        self.frame += 1
+        for eff in self.effects:
+            eff.advance(t, self.dt, x, u_eff)
+        event = None
+        touching = self.touching > 0
+        if touching and not self._was_touching:
+            event = Touchdown(self.t, float(sink), sink > self.config.skids.hard_landing_speed)
+            self.touchdowns.append(event)
+        self._was_touching = touching
+        return event

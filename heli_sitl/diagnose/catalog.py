@@ -1,0 +1,98 @@
+"""The candidate explanations of a mismatch: every catalog effect, and refits of vehicle parameters.
+
+A candidate is a set of free parameters (with bounds, start values and scale) and a map from
+their values to a model spec. Effects come from ``heli_sitl.effects.CATALOG``; parameter
+candidates are the vehicle parameters whose file gives fitting limits (``limits = [low, high]``),
+reported as ``parameter:<name>``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from heli_sitl.diagnose.core import ModelSpec
+from heli_sitl.effects import CATALOG
+
+
+@dataclass(frozen=True)
+class Free:
+    """One free parameter of a candidate."""
+
+    name: str
+    unit: str
+    low: float
+    high: float
+    start: float
+    log: bool
+    neutral: float
+
+    def to_x(self, value: float) -> float:
+        return math.log(value) if self.log else value
+
+    def from_x(self, x: float) -> float:
+        return math.exp(x) if self.log else x
+
+    @property
+    def x_bounds(self) -> tuple[float, float]:
+        return (self.to_x(self.low), self.to_x(self.high))
+
+    @property
+    def x_scale(self) -> float:
+        return 1.0 if self.log else max(abs(self.high - self.low) / 20.0, 1e-6)
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """An effect to add (``kind == "effect"``) or a vehicle parameter to refit (``"parameter"``)."""
+
+    name: str
+    kind: str
+    free: tuple[Free, ...]
+    target: str  # the effect name or the vehicle parameter name
+
+    def spec(self, current: ModelSpec, values: dict[str, float]) -> ModelSpec:
+        """``current`` with this candidate's parameters set to ``values`` (others as they are)."""
+        if self.kind == "parameter":
+            return ModelSpec(
+                current.vehicle.with_values(**{self.target: values[self.target]}), current.effects
+            )
+        old = next((e.values for e in current.effects.effects if e.name == self.target), {})
+        return ModelSpec(current.vehicle, current.effects.with_effect(self.target, {**old, **values}))
+
+    @property
+    def main(self) -> str:
+        return CATALOG[self.target].main if self.kind == "effect" else self.target
+
+
+def effect_candidate(name: str, only: tuple[str, ...] | None = None) -> Candidate:
+    d = CATALOG[name]
+    free = tuple(
+        Free(p.name, p.unit, p.low, p.high, p.start if p.start is not None else p.neutral, p.log, p.neutral)
+        for p in d.params
+        if p.fitted and (only is None or p.name in only)
+    )
+    return Candidate(name, "effect", free, name)
+
+
+def parameter_candidate(vehicle, name: str) -> Candidate:  # noqa: ANN001
+    entry = vehicle.entries[name]
+    lo, hi = entry.limits
+    value = entry.value
+    log = lo > 0.0
+    return Candidate(
+        f"parameter:{name}", "parameter", (Free(name, entry.unit, lo, hi, value, log, value),), name
+    )
+
+
+def all_candidates(vehicle) -> list[Candidate]:  # noqa: ANN001
+    """Every effect of the catalog, then every vehicle parameter with fitting limits."""
+    out = [effect_candidate(n) for n in CATALOG]
+    out += [parameter_candidate(vehicle, n) for n, e in vehicle.entries.items() if e.limits is not None]
+    return out
+
+
+def start_vector(c: Candidate) -> np.ndarray:
+    return np.array([f.to_x(min(max(f.start, f.low), f.high)) for f in c.free])

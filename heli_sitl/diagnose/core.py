@@ -1,0 +1,208 @@
+"""Equation error of the (augmented) model against a recording: the measurement of model mismatch.
+
+At every recorded sample the model's state rates are evaluated at the recorded state and inputs
+(with the effect states and the unrecorded yaw-gyro integrator of Eq 50 filtered along the
+recording) and compared with the rates the recording implies (central differences). Both sides are
+smoothed by the same Savitzky-Golay filter, so the comparison is band-limited to the rigid-body
+band and unbiased for the parts of the model that are linear in the states.
+
+Channels: the rates of u v w (Eq 6), p q r (Eq 7), phi theta psi (Eqs 3-4), a_s b_s (Eqs 47-48) and,
+when recorded, the accelerometer a_x a_y a_z (F_b / m). The recording is cut into windows that
+alternate between training and held-out use.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.signal import savgol_filter
+
+from heli_sitl.effects import EffectSet
+from heli_sitl.effects import layout as Lq
+from heli_sitl.effects.actuator_delay import delayed_inputs
+from heli_sitl.effects.augmented import along_recording
+from heli_sitl.effects.base import Vectors
+from heli_sitl.model import state as S
+from heli_sitl.model.frames import body_to_ned
+from heli_sitl.model.params import Vehicle
+from heli_sitl.recording import Recording
+
+STATE_CHANNELS = ("u", "v", "w", "p", "q", "r", "phi", "theta", "psi", "a_s", "b_s")
+ACCEL_CHANNELS = ("a_x", "a_y", "a_z")
+AXES: dict[str, tuple[str, ...]] = {
+    "longitudinal": ("u", "a_x"),
+    "lateral": ("v", "a_y"),
+    "heave": ("w", "a_z"),
+    "roll": ("p", "phi", "b_s"),
+    "pitch": ("q", "theta", "a_s"),
+    "yaw": ("r", "psi"),
+}
+INPUT_OF_AXIS = {"roll": 0, "pitch": 1, "heave": 2, "yaw": 3, "longitudinal": 1, "lateral": 0}
+
+
+def axis_of(channel: str) -> str:
+    for axis, chans in AXES.items():
+        if channel in chans:
+            return axis
+    raise KeyError(channel)
+
+
+@dataclass
+class Prepared:
+    """A recording cut into windows, with its measured rates and regime variables."""
+
+    t: np.ndarray
+    dt: float
+    U: np.ndarray
+    X: np.ndarray  # (n, 15), integrator column zero
+    accel: np.ndarray | None
+    channels: tuple[str, ...]
+    Y: np.ndarray  # measured rates / specific force (n, C), smoothed
+    windows: list[tuple[int, int]]
+    train: np.ndarray  # bool per window
+    sg_len: int
+    regimes: dict[str, np.ndarray] = field(default_factory=dict)
+
+    @property
+    def n(self) -> int:
+        return int(self.t.shape[0])
+
+    def mask(self, train: bool) -> np.ndarray:
+        m = np.zeros(self.n, dtype=bool)
+        for (i0, i1), tr in zip(self.windows, self.train, strict=True):
+            if tr == train:
+                m[i0:i1] = True
+        return m
+
+    def window_ids(self) -> np.ndarray:
+        ids = np.full(self.n, -1)
+        for k, (i0, i1) in enumerate(self.windows):
+            ids[i0:i1] = k
+        return ids
+
+
+def _sg_len(dt: float, smooth_s: float) -> int:
+    n = max(5, int(round(smooth_s / dt)))
+    return n + 1 if n % 2 == 0 else n
+
+
+def smooth(Y: np.ndarray, sg_len: int) -> np.ndarray:
+    return savgol_filter(Y, sg_len, 2, axis=0, mode="interp")
+
+
+def prepare(rec: Recording, window_s: float = 2.0, smooth_s: float = 0.2) -> Prepared:
+    """Cut ``rec`` into alternating training / held-out windows and measure its rates."""
+    t = rec.time
+    dt = rec.sample_period
+    X = rec.model_states(0.0)
+    X[:, S.PSI] = np.unwrap(X[:, S.PSI])
+    sg = _sg_len(dt, smooth_s)
+    chans = STATE_CHANNELS + (ACCEL_CHANNELS if rec.accel is not None else ())
+    cols = [X[:, S.STATE_NAMES.index(c)] for c in STATE_CHANNELS]
+    # central differences, then the same smoothing filter as the model side (one linear filter on both)
+    Yd = smooth(np.gradient(np.column_stack(cols), t, axis=0), sg)
+    Y = np.hstack([Yd, smooth(rec.accel, sg)]) if rec.accel is not None else Yd
+    n = len(t)
+    wn = max(int(round(window_s / dt)), 2 * sg)
+    edges = list(range(sg, n - sg, wn))  # drop filter edges at both ends
+    windows = [(a, min(a + wn, n - sg)) for a in edges if min(a + wn, n - sg) - a >= wn // 2]
+    train = np.array([k % 2 == 0 for k in range(len(windows))])
+    v_n, v_e, v_d = np.vectorize(body_to_ned)(
+        X[:, S.U], X[:, S.V], X[:, S.W], X[:, S.PHI], X[:, S.THETA], X[:, S.PSI]
+    )
+    regimes = {
+        "speed_m_s": np.hypot(v_n, v_e),
+        "height_m": -X[:, S.Z_N],
+        "climb_rate_m_s": -np.asarray(v_d),
+        "collective": rec.inputs[:, 2],
+        "yaw_rate_rad_s": X[:, S.R],
+    }
+    return Prepared(t, dt, rec.inputs.copy(), X, rec.accel, chans, Y, windows, train, sg, regimes)
+
+
+@dataclass
+class ModelSpec:
+    """A model to compare: the vehicle (possibly with refitted parameters) and its effects."""
+
+    vehicle: Vehicle
+    effects: EffectSet
+
+    def vectors(self) -> Vectors:
+        return self.effects.vectors(self.vehicle)
+
+
+class Evaluator:
+    """Equation-error residuals of model specs against one prepared recording."""
+
+    def __init__(self, prep: Prepared, base: ModelSpec) -> None:
+        self.prep = prep
+        self.e0 = S.ext_neutral()
+        self._state_idx = [S.STATE_NAMES.index(c) for c in STATE_CHANNELS]
+        self.window_id = prep.window_ids()
+        # sensitivity of the channels to the unrecorded yaw-gyro integrator (a nuisance per window)
+        vec = base.vectors()
+        m0 = self.model_channels(base.vehicle.p, vec, 0.0)
+        m1 = self.model_channels(base.vehicle.p, vec, 0.01)
+        self.int_sens = (m1 - m0) / 0.01
+        r0 = prep.Y - m0
+        ok = self.window_id >= 0
+        self.sigma = np.array(
+            [1.4826 * np.median(np.abs(c[ok] - np.median(c[ok]))) + 1e-9 for c in r0.T]
+        )  # robust residual scale of the base model, fixes the channel weights
+
+    def model_channels(self, p: np.ndarray, vec: Vectors, int0: float = 0.0) -> np.ndarray:
+        prep = self.prep
+        # the commands are held over each sample period, so the centred rate at t_k sees, on average,
+        # the command of t_k - dt/2: half a sample of delay belongs to the sampling, not to the vehicle
+        U = delayed_inputs(prep.t, prep.U, vec.delay + 0.5 * prep.dt)
+        X = prep.X.copy()
+        X[:, S.P : S.R + 1] -= vec.bias[Lq.B_P : Lq.B_R + 1]
+        XD, OUT, _ = along_recording(X, U, prep.t, p, self.e0, vec.q, int0)
+        cols = [XD[:, i] for i in self._state_idx]
+        if prep.accel is not None:
+            for i in range(3):
+                cols.append(OUT[:, S.O_A_X + i] + vec.bias[Lq.B_AX + i])
+        return smooth(np.column_stack(cols), prep.sg_len)
+
+    def residuals(self, p: np.ndarray, vec: Vectors) -> np.ndarray:
+        """Weighted residuals (n, C) (measured minus model, over the channel scales)."""
+        res = (self.prep.Y - self.model_channels(p, vec)) / self.sigma
+        sens = self.int_sens / self.sigma
+        for k, (i0, i1) in enumerate(self.prep.windows):
+            s = sens[i0:i1]
+            den = float(np.sum(s * s))
+            if den > 0:
+                res[i0:i1] -= (float(np.sum(res[i0:i1] * s)) / den) * s
+            del k
+        return res
+
+    def window_sse(self, res: np.ndarray, channels: np.ndarray | None = None) -> np.ndarray:
+        """Sum of squared weighted residuals of each window (over ``channels``, default all)."""
+        r2 = res * res if channels is None else res[:, channels] ** 2
+        tot = r2.sum(axis=1)
+        return np.array([tot[i0:i1].sum() for i0, i1 in self.prep.windows])
+
+
+def correlation_time(res: np.ndarray, dt: float, max_lag_s: float = 2.0) -> float:
+    """Integral correlation time of residual columns (1 + 2 sum rho_k) in samples, averaged."""
+    taus = []
+    L = int(max_lag_s / dt)
+    for c in res.T:
+        c = c - c.mean()
+        v = float(np.dot(c, c))
+        if v <= 0:
+            continue
+        acc = 1.0
+        for k in range(1, min(L, len(c) // 4)):
+            rho = float(np.dot(c[:-k], c[k:])) / v
+            if rho < 0.05:
+                break
+            acc += 2.0 * rho
+        taus.append(acc)
+    return float(np.mean(taus)) if taus else 1.0
+
+
+def finite(x: float) -> float:
+    return float(x) if math.isfinite(x) else float("nan")

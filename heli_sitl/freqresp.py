@@ -18,7 +18,9 @@ This is the frequency-response step of frequency-domain system identification as
    1 / eps_r^2, eps_r = sqrt(1 - gamma^2) / (|gamma| sqrt(2 n_avg)) the normalized random error of the
    response magnitude (Bendat & Piersol); the weighted mean is the closed form of CIFER's weighted
    least-squares composite. A window contributes only at frequencies with at least ``min_cycles``
-   periods inside it.
+   periods inside it, and only if the records give it at least ``min_segments`` segments (and more
+   than the number of inputs): with few averages the coherence estimate is biased towards 1 and would
+   earn the window a weight it does not deserve.
 
 API (stable):
 
@@ -190,6 +192,13 @@ def _segment_spectra(
     return G * scale, count
 
 
+def _segment_count(lengths: list[int], dt: float, window_s: float, overlap: float) -> int:
+    """Number of segments ``_segment_spectra`` cuts from records of these lengths."""
+    nw = round(window_s / dt)
+    step = max(1, round(nw * (1.0 - overlap)))
+    return sum((n - nw) // step + 1 for n in lengths if n >= nw)
+
+
 def _effective_averages(count: int, overlap: float) -> float:
     """Independent averages behind ``count`` Hann segments overlapped by ``overlap`` (Welch 1967)."""
     if count <= 1:
@@ -261,6 +270,7 @@ def estimate_miso(
     overlap: float = 0.5,
     omega: np.ndarray | None = None,
     min_cycles: float = 2.0,
+    min_segments: int = 6,
 ) -> MisoResponse:
     """Composite conditioned MISO responses of outputs ``Y`` to inputs ``X`` (see the module doc).
 
@@ -274,6 +284,13 @@ def estimate_miso(
         raise ValueError("inputs and outputs must have the same records and lengths")
     n_in, n_out = Xs[0].shape[1], Ys[0].shape[1]
     wins = _window_set(dt, windows_s, Xs, overlap)
+    need = max(min_segments, n_in + 2)
+    wins = [w for w in wins if _segment_count([x.shape[0] for x in Xs], dt, w, overlap) >= need]
+    if not wins:
+        raise ValueError(
+            f"no window gives {need} segments (windows {sorted(windows_s)} s, "
+            f"longest record {max(x.shape[0] for x in Xs) * dt:.1f} s): use shorter windows or longer records"
+        )
     if omega is None:
         omega = log_grid(2.0 * np.pi * min_cycles / wins[-1], 0.8 * np.pi / dt, 100)
     omega = np.asarray(omega, dtype=float)
@@ -284,8 +301,6 @@ def estimate_miso(
     navg = np.zeros((omega.size, n_out))
     for win in wins:
         G, count = _segment_spectra(Z, dt, win, overlap, omega)
-        if count == 0:
-            continue
         n_d = _effective_averages(count, overlap)
         _, _, mult = _miso_from_G(G, n_in)
         ok = omega >= 2.0 * np.pi * min_cycles / win
@@ -324,10 +339,11 @@ def estimate(
     overlap: float = 0.5,
     omega: np.ndarray | None = None,
     min_cycles: float = 2.0,
+    min_segments: int = 6,
 ) -> FrequencyResponse:
     """Composite SISO response y/x with coherence (see the module doc for the method)."""
     xs = _as_records(x, 1, "input")
     ys = _as_records(y, 1, "output")
     m = estimate_miso(t_or_dt, [a[:, None] for a in xs], [b[:, None] for b in ys], windows_s, overlap, omega,
-                      min_cycles)  # fmt: skip
+                      min_cycles, min_segments)  # fmt: skip
     return m.pair(0, 0)

@@ -68,7 +68,8 @@ def test_miso_conditioning_removes_a_correlated_second_input():
     H1 = m.H[band, 0, 0]
     assert np.median(np.abs(H1 / _truth(b, a, m.omega[band]) - 1.0)) < 0.05
     assert np.median(np.abs(m.H[band, 0, 1] - 0.5)) < 0.05
-    assert np.min(m.multiple_coherence[band, 0]) > 0.95
+    assert np.median(m.multiple_coherence[band, 0]) > 0.98
+    assert np.min(m.multiple_coherence[band, 0]) > 0.9
     # the SISO estimate of y/x1 is biased by the correlated x2: it is not the system
     s = fr.estimate(DT, x1, y, omega=m.omega[band])
     assert np.median(np.abs(s.H / _truth(b, a, m.omega[band]) - 1.0)) > 0.2
@@ -102,3 +103,16 @@ def test_bad_inputs_are_named():
     t = np.cumsum(np.r_[0.0, np.full(500, DT), np.full(499, 2 * DT)])
     with pytest.raises(ValueError, match="evenly spaced"):
         fr.estimate(t, np.ones(1000), np.ones(1000), windows_s=(2.0,))
+
+
+def test_windows_with_too_few_segments_are_not_trusted():
+    rng = np.random.default_rng(4)
+    x, y = rng.standard_normal(2000), rng.standard_normal(2000)  # unrelated: true coherence 0
+    # one 15-s window over a 20-s record gives a single segment, whose coherence is 1 by construction
+    with pytest.raises(ValueError, match="no window gives"):
+        fr.estimate(DT, x, y, windows_s=(15.0,))
+    # few averages bias the coherence of unrelated signals upwards: 3 segments against 19
+    w = fr.log_grid(7.0, 150.0, 40)
+    few = fr.estimate(DT, x, y, windows_s=(10.0,), min_segments=3, omega=w)
+    many = fr.estimate(DT, x, y, windows_s=(2.0,), omega=w)
+    assert np.median(few.coherence) > 2.0 * np.median(many.coherence)

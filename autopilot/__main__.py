@@ -1,0 +1,142 @@
+"""``heli-autopilot``: the autopilot process. Connects to the SITL, answers every sensor frame.
+
+heli-autopilot [--instance N] [--host H] [--port P] [--gcs-bind PORT] [--gcs-target HOST:PORT]
+               [--no-gcs] [--log DIR] [--log-truth] [--vehicle FILE]
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+
+import numpy as np
+
+from autopilot.core import Autopilot
+from autopilot.flightlog import FlightLog
+from autopilot.sim_link import SimLink, SimLinkError, mavlink
+
+MAG_BITS = 0x1C0  # HIL_SENSOR fields_updated bits 6-8
+BARO_ALT_BIT = 0x800  # bit 11: pressure altitude
+
+
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(prog="heli-autopilot", description=__doc__.splitlines()[0])
+    p.add_argument("--host", default="127.0.0.1", help="SITL address (default 127.0.0.1)")
+    p.add_argument("--port", type=int, default=4560, help="SITL TCP port before the instance offset (4560)")
+    p.add_argument("--instance", type=int, default=0, help="vehicle instance N: SITL port + N, GCS ports + N")
+    p.add_argument("--gcs-bind", type=int, default=18570, help="local UDP port of the GCS link (+ instance)")
+    p.add_argument(
+        "--gcs-target", action="append", default=None, metavar="HOST:PORT",
+        help="where to send telemetry (default 127.0.0.1:14550 + instance; repeatable)",
+    )  # fmt: skip
+    p.add_argument("--no-gcs", action="store_true", help="no GCS link")
+    p.add_argument("--vehicle", metavar="FILE", help="vehicle TOML the controller is derived from")
+    p.add_argument("--log", metavar="DIR", help="write flight.csv and events.csv into DIR")
+    p.add_argument(
+        "--log-truth", action="store_true", help="ask the SITL for ground truth and log it (scoring)"
+    )
+    p.add_argument("--connect-timeout", type=float, default=30.0, help="wall seconds to wait for the SITL")
+    return p.parse_args(argv)
+
+
+def _targets(args: argparse.Namespace) -> tuple[tuple[str, int], ...]:
+    if not args.gcs_target:
+        return (("127.0.0.1", 14550 + args.instance),)
+    out = []
+    for t in args.gcs_target:
+        host, _, port = t.rpartition(":")
+        if not host or not port.isdigit():
+            raise SystemExit(f"heli-autopilot: error: --gcs-target {t!r} is not HOST:PORT")
+        out.append((host, int(port)))
+    return tuple(out)
+
+
+def run(args: argparse.Namespace) -> int:
+    from heli_sitl.model.frames import geodetic_to_ned
+    from heli_sitl.model.params import load_vehicle
+
+    ap = Autopilot(load_vehicle(args.vehicle))
+    gcs = None
+    if not args.no_gcs:
+        from autopilot.gcs import GcsLink
+
+        bind_port = args.gcs_bind + args.instance if args.gcs_bind else 0
+        gcs = GcsLink(ap, bind=("127.0.0.1", bind_port), targets=_targets(args))
+    log = FlightLog(args.log) if args.log else None
+    link = SimLink(args.host, args.port + args.instance, connect_timeout=args.connect_timeout)
+    if args.log_truth:
+        link.set_message_interval(mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, 20000)
+    print(f"heli-autopilot: connected to the SITL at {args.host}:{args.port + args.instance}", flush=True)
+    last_t = -1
+    accel = np.zeros(3)
+    gyro = np.zeros(3)
+    mag = np.zeros(3)
+    try:
+        while True:
+            try:
+                msgs = link.receive()
+            except SimLinkError:
+                # the SITL went away: wait for it and resume
+                link.close()
+                link = SimLink(args.host, args.port + args.instance, connect_timeout=args.connect_timeout)
+                if args.log_truth:
+                    link.set_message_interval(mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, 20000)
+                continue
+            for m in msgs:
+                mid = m.get_msgId()
+                if mid == mavlink.MAVLINK_MSG_ID_HIL_SENSOR:
+                    t_us = m.time_usec
+                    if t_us == last_t:  # a re-sent frame: our answer was lost, send it again
+                        link.send_actuators(t_us, ap.controls, ap.armed, int(ap.mode))
+                        continue
+                    last_t = t_us
+                    accel[0], accel[1], accel[2] = m.xacc, m.yacc, m.zacc
+                    gyro[0], gyro[1], gyro[2] = m.xgyro, m.ygyro, m.zgyro
+                    upd = m.fields_updated
+                    mg = None
+                    if upd & MAG_BITS:
+                        mag[0], mag[1], mag[2] = m.xmag, m.ymag, m.zmag
+                        mg = mag
+                    baro = m.pressure_alt if upd & BARO_ALT_BIT else None
+                    controls = ap.sensor_frame(t_us, accel, gyro, mg, baro)
+                    link.send_actuators(t_us, controls, ap.armed, int(ap.mode))
+                    if gcs is not None:
+                        gcs.poll()
+                    if log is not None:
+                        log.row(ap)
+                elif mid == mavlink.MAVLINK_MSG_ID_HIL_GPS:
+                    vel = np.array([m.vn, m.ve, m.vd], dtype=float) * 0.01
+                    ap.gps(m.time_usec, m.lat * 1e-7, m.lon * 1e-7, m.alt * 1e-3, vel, m.fix_type)
+                elif mid == mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION and log is not None:
+                    if ap.est.origin is not None:
+                        from heli_sitl.model.frames import quat_to_euler
+
+                        n, e, d = geodetic_to_ned(m.lat * 1e-7, m.lon * 1e-7, m.alt * 1e-3, *ap.est.origin)
+                        phi, theta, psi = quat_to_euler(np.asarray(m.attitude_quaternion))
+                        log.truth[:] = (n, e, d, m.vx * 0.01, m.vy * 0.01, m.vz * 0.01, phi, theta, psi)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        if log is not None:
+            log.close()
+        link.close()
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+
+    def _term(signum, frame):  # a clean stop on SIGTERM: logs flushed
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, _term)
+    try:
+        return run(args)
+    except (SimLinkError, OSError, ValueError) as exc:
+        print(f"heli-autopilot: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

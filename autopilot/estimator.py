@@ -1,0 +1,520 @@
+"""Navigation filter: an error-state extended Kalman filter on IMU, GPS, barometer and magnetometer.
+
+Nominal state (16): attitude quaternion q (w, x, y, z, body to NED), NED velocity v [m/s], NED
+position p [m] about the origin (the first GPS fix), gyro bias b_g [rad/s], accelerometer bias b_a
+[m/s^2]. Error state (15): body-frame attitude error dtheta (R_true = R (I + [dtheta]x)), dv, dp,
+db_g, db_a, with covariance P.
+
+- Prediction at every IMU sample (250 Hz): strapdown integration of the bias-corrected gyro and
+  accelerometer, P = F P F^T + Q with F the first-order error-state transition.
+- GPS position and velocity (5 Hz) arrive ``latency`` seconds after they were valid: the innovation
+  is formed against the state stored in a ring buffer at the time of validity, and the correction is
+  applied to the current state (the delayed-measurement approximation, errors change slowly).
+- Barometric altitude (50 Hz) observes -p_d through an offset fixed at initialisation.
+- Magnetometer (100 Hz) observes heading only: the field is levelled with the estimated roll and
+  pitch, so the field's inclination and strength do not matter and a disturbed field cannot tilt the
+  attitude.
+- Every update is scalar and gated: an innovation beyond ``gate`` standard deviations is rejected and
+  counted, so outliers do not enter the state.
+
+The kernels below work on plain float64 arrays and never allocate in the hot path; the
+:class:`Estimator` class holds the arrays and the bookkeeping (initialisation, convergence).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from heli_sitl.model._jit import kernel
+
+N_X = 16
+N_E = 15
+# nominal-state slices
+Q0, V0, P0, BG0, BA0 = 0, 4, 7, 10, 13
+# error-state slices
+E_TH, E_V, E_P, E_BG, E_BA = 0, 3, 6, 9, 12
+
+HIST = 128  # ring buffer of past positions/velocities: 128 IMU samples = 0.512 s at 250 Hz
+
+
+@kernel
+def quat_R(q: np.ndarray, R: np.ndarray) -> None:
+    """Rotation matrix body to NED from the quaternion (w, x, y, z) into ``R``."""
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    R[0, 0] = 1 - 2 * (y * y + z * z)
+    R[0, 1] = 2 * (x * y - w * z)
+    R[0, 2] = 2 * (x * z + w * y)
+    R[1, 0] = 2 * (x * y + w * z)
+    R[1, 1] = 1 - 2 * (x * x + z * z)
+    R[1, 2] = 2 * (y * z - w * x)
+    R[2, 0] = 2 * (x * z - w * y)
+    R[2, 1] = 2 * (y * z + w * x)
+    R[2, 2] = 1 - 2 * (x * x + y * y)
+
+
+@kernel
+def quat_mul_rotvec(q: np.ndarray, rx: float, ry: float, rz: float) -> None:
+    """q <- q * exp(r / 2) for a body-frame rotation vector r [rad], normalised."""
+    ang = math.sqrt(rx * rx + ry * ry + rz * rz)
+    if ang < 1e-12:
+        dw, dx, dy, dz = 1.0, 0.5 * rx, 0.5 * ry, 0.5 * rz
+    else:
+        s = math.sin(0.5 * ang) / ang
+        dw, dx, dy, dz = math.cos(0.5 * ang), rx * s, ry * s, rz * s
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    nw = w * dw - x * dx - y * dy - z * dz
+    nx = w * dx + x * dw + y * dz - z * dy
+    ny = w * dy - x * dz + y * dw + z * dx
+    nz = w * dz + x * dy - y * dx + z * dw
+    n = math.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
+    q[0], q[1], q[2], q[3] = nw / n, nx / n, ny / n, nz / n
+
+
+@kernel
+def quat_euler(q: np.ndarray) -> tuple[float, float, float]:
+    """3-2-1 Euler angles (phi, theta, psi) of the quaternion."""
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    phi = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    s = 2 * (w * y - z * x)
+    s = min(1.0, max(-1.0, s))
+    theta = math.asin(s)
+    psi = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return phi, theta, psi
+
+
+@kernel
+def predict(
+    x: np.ndarray,
+    P: np.ndarray,
+    gyro: np.ndarray,
+    accel: np.ndarray,
+    dt: float,
+    g: float,
+    noise: np.ndarray,
+    R: np.ndarray,
+    F: np.ndarray,
+    T: np.ndarray,
+) -> None:
+    """Strapdown propagation and covariance prediction over ``dt`` [s].
+
+    ``noise`` = (gyro white [rad/s], accel white [m/s^2], gyro bias walk [rad/s/sqrt(s)],
+    accel bias walk [m/s^2/sqrt(s)]) as standard deviations; ``R``, ``F``, ``T`` are scratch.
+    """
+    wx = gyro[0] - x[BG0]
+    wy = gyro[1] - x[BG0 + 1]
+    wz = gyro[2] - x[BG0 + 2]
+    ax = accel[0] - x[BA0]
+    ay = accel[1] - x[BA0 + 1]
+    az = accel[2] - x[BA0 + 2]
+    quat_R(x[Q0 : Q0 + 4], R)
+    an = R[0, 0] * ax + R[0, 1] * ay + R[0, 2] * az
+    ae = R[1, 0] * ax + R[1, 1] * ay + R[1, 2] * az
+    ad = R[2, 0] * ax + R[2, 1] * ay + R[2, 2] * az + g
+    x[P0] += x[V0] * dt + 0.5 * an * dt * dt
+    x[P0 + 1] += x[V0 + 1] * dt + 0.5 * ae * dt * dt
+    x[P0 + 2] += x[V0 + 2] * dt + 0.5 * ad * dt * dt
+    x[V0] += an * dt
+    x[V0 + 1] += ae * dt
+    x[V0 + 2] += ad * dt
+    quat_mul_rotvec(x[Q0 : Q0 + 4], wx * dt, wy * dt, wz * dt)
+
+    # F = I + A dt with the error-state Jacobian A
+    for i in range(N_E):
+        for j in range(N_E):
+            F[i, j] = 0.0
+        F[i, i] = 1.0
+    # dtheta_dot = -[w]x dtheta - db_g
+    F[0, 1] = wz * dt
+    F[0, 2] = -wy * dt
+    F[1, 0] = -wz * dt
+    F[1, 2] = wx * dt
+    F[2, 0] = wy * dt
+    F[2, 1] = -wx * dt
+    for i in range(3):
+        F[E_TH + i, E_BG + i] = -dt
+    # dv_dot = -R [a]x dtheta - R db_a ; [a]x = [[0,-az,ay],[az,0,-ax],[-ay,ax,0]]
+    for i in range(3):
+        r0, r1, r2 = R[i, 0], R[i, 1], R[i, 2]
+        F[E_V + i, 0] = -(r1 * az - r2 * ay) * dt
+        F[E_V + i, 1] = -(-r0 * az + r2 * ax) * dt
+        F[E_V + i, 2] = -(r0 * ay - r1 * ax) * dt
+        for j in range(3):
+            F[E_V + i, E_BA + j] = -R[i, j] * dt
+        F[E_P + i, E_V + i] = dt
+    # P <- F P F^T + Q, exploiting nothing but the small size
+    for i in range(N_E):
+        for j in range(N_E):
+            s = 0.0
+            for k in range(N_E):
+                s += F[i, k] * P[k, j]
+            T[i, j] = s
+    for i in range(N_E):
+        for j in range(i, N_E):
+            s = 0.0
+            for k in range(N_E):
+                s += T[i, k] * F[j, k]
+            P[i, j] = s
+            P[j, i] = s
+    qg = noise[0] * noise[0] * dt * dt
+    qa = noise[1] * noise[1] * dt * dt
+    qbg = noise[2] * noise[2] * dt
+    qba = noise[3] * noise[3] * dt
+    for i in range(3):
+        P[E_TH + i, E_TH + i] += qg
+        P[E_V + i, E_V + i] += qa
+        P[E_P + i, E_P + i] += 0.25 * qa * dt * dt
+        P[E_BG + i, E_BG + i] += qbg
+        P[E_BA + i, E_BA + i] += qba
+
+
+@kernel
+def scalar_update(
+    x: np.ndarray,
+    P: np.ndarray,
+    H: np.ndarray,
+    innov: float,
+    r_var: float,
+    gate: float,
+    K: np.ndarray,
+    PH: np.ndarray,
+) -> float:
+    """Gated scalar update: innovation ``innov`` with measurement row ``H`` and variance ``r_var``.
+
+    Returns the normalised innovation (innov / sqrt(S)); the state is only corrected when its
+    magnitude is below ``gate``. The error state is injected into the nominal state and reset.
+    """
+    for i in range(N_E):
+        s = 0.0
+        for j in range(N_E):
+            s += P[i, j] * H[j]
+        PH[i] = s
+    S = r_var
+    for i in range(N_E):
+        S += H[i] * PH[i]
+    ratio = innov / math.sqrt(S)
+    if abs(ratio) > gate:
+        return ratio
+    for i in range(N_E):
+        K[i] = PH[i] / S
+    for i in range(N_E):
+        for j in range(i, N_E):
+            v = P[i, j] - K[i] * PH[j]
+            P[i, j] = v
+            P[j, i] = v
+    # inject the error state
+    quat_mul_rotvec(x[Q0 : Q0 + 4], K[0] * innov, K[1] * innov, K[2] * innov)
+    for i in range(3):
+        x[V0 + i] += K[E_V + i] * innov
+        x[P0 + i] += K[E_P + i] * innov
+        x[BG0 + i] += K[E_BG + i] * innov
+        x[BA0 + i] += K[E_BA + i] * innov
+    return ratio
+
+
+@kernel
+def fuse_gps(
+    x: np.ndarray,
+    P: np.ndarray,
+    pos: np.ndarray,
+    vel: np.ndarray,
+    past_p: np.ndarray,
+    past_v: np.ndarray,
+    var_pos_h: float,
+    var_pos_v: float,
+    var_vel: float,
+    gate: float,
+    H: np.ndarray,
+    K: np.ndarray,
+    PH: np.ndarray,
+    ratios: np.ndarray,
+) -> int:
+    """Six scalar updates (N, E, D position and velocity) against the delayed state; returns rejects."""
+    rejected = 0
+    for i in range(3):
+        for j in range(N_E):
+            H[j] = 0.0
+        H[E_P + i] = 1.0
+        var = var_pos_h if i < 2 else var_pos_v
+        # the correction so far moved the current state; apply the same shift to the past state
+        innov = pos[i] - past_p[i]
+        r = scalar_update(x, P, H, innov, var, gate, K, PH)
+        ratios[i] = r
+        if abs(r) > gate:
+            rejected += 1
+        else:
+            for k in range(3):
+                past_p[k] += K[E_P + k] * innov
+                past_v[k] += K[E_V + k] * innov
+    for i in range(3):
+        for j in range(N_E):
+            H[j] = 0.0
+        H[E_V + i] = 1.0
+        innov = vel[i] - past_v[i]
+        r = scalar_update(x, P, H, innov, var_vel, gate, K, PH)
+        ratios[3 + i] = r
+        if abs(r) > gate:
+            rejected += 1
+        else:
+            for k in range(3):
+                past_p[k] += K[E_P + k] * innov
+                past_v[k] += K[E_V + k] * innov
+    return rejected
+
+
+@kernel
+def mag_heading(q: np.ndarray, m: np.ndarray, declination: float) -> float:
+    """Heading [rad] from the body-frame field ``m``, levelled with the roll and pitch of ``q``."""
+    phi, theta, _ = quat_euler(q)
+    cp, sp = math.cos(phi), math.sin(phi)
+    ct, st = math.cos(theta), math.sin(theta)
+    mx = m[0] * ct + (m[1] * sp + m[2] * cp) * st
+    my = m[1] * cp - m[2] * sp
+    return math.atan2(-my, mx) + declination
+
+
+@kernel
+def fuse_heading(
+    x: np.ndarray,
+    P: np.ndarray,
+    psi_meas: float,
+    var: float,
+    gate: float,
+    H: np.ndarray,
+    K: np.ndarray,
+    PH: np.ndarray,
+) -> float:
+    """Heading update; d psi / d dtheta = (0, sin phi / cos theta, cos phi / cos theta)."""
+    phi, theta, psi = quat_euler(x[Q0 : Q0 + 4])
+    innov = psi_meas - psi
+    innov = (innov + math.pi) % (2.0 * math.pi) - math.pi
+    for j in range(N_E):
+        H[j] = 0.0
+    ct = max(math.cos(theta), 0.2)
+    H[1] = math.sin(phi) / ct
+    H[2] = math.cos(phi) / ct
+    return scalar_update(x, P, H, innov, var, gate, K, PH)
+
+
+@kernel
+def fuse_down(
+    x: np.ndarray, P: np.ndarray, p_d: float, var: float, gate: float, H: np.ndarray, K: np.ndarray,
+    PH: np.ndarray,
+) -> float:  # fmt: skip
+    """Barometric update of the down position [m]."""
+    for j in range(N_E):
+        H[j] = 0.0
+    H[E_P + 2] = 1.0
+    return scalar_update(x, P, H, p_d - x[P0 + 2], var, gate, K, PH)
+
+
+@dataclass
+class EstimatorConfig:
+    """Noise and gate settings (standard deviations in SI units)."""
+
+    gyro_noise: float = 0.01  # rad/s per sample
+    accel_noise: float = 0.15  # m/s^2 per sample
+    gyro_bias_walk: float = 2e-4  # rad/s/sqrt(s)
+    accel_bias_walk: float = 2e-3  # m/s^2/sqrt(s)
+    gps_pos_h: float = 0.5  # m
+    gps_pos_v: float = 0.8  # m
+    gps_vel: float = 0.15  # m/s
+    gps_latency: float = 0.1  # s, used when the GPS message carries no time of validity
+    baro: float = 0.3  # m
+    mag_heading: float = 0.05  # rad
+    declination: float = 0.0  # rad, east positive
+    gate: float = 5.0  # standard deviations
+    g: float = 9.781  # m/s^2, the vehicle file's g
+    init_time: float = 1.0  # s of level, still sensor data averaged before the filter starts
+
+
+class Estimator:
+    """The filter with its bookkeeping: initialisation from still data, GPS origin, convergence."""
+
+    def __init__(self, config: EstimatorConfig | None = None) -> None:
+        self.cfg = config or EstimatorConfig()
+        c = self.cfg
+        self.noise = np.array([c.gyro_noise, c.accel_noise, c.gyro_bias_walk, c.accel_bias_walk])
+        self.x = np.zeros(N_X)
+        self.x[Q0] = 1.0
+        self.P = np.zeros((N_E, N_E))
+        self._R = np.zeros((3, 3))
+        self._F = np.zeros((N_E, N_E))
+        self._T = np.zeros((N_E, N_E))
+        self._H = np.zeros(N_E)
+        self._K = np.zeros(N_E)
+        self._PH = np.zeros(N_E)
+        self._ratios = np.zeros(6)
+        self.hist_t = np.full(HIST, -1.0)
+        self.hist_p = np.zeros((HIST, 3))
+        self.hist_v = np.zeros((HIST, 3))
+        self._hi = 0
+        self.initialised = False
+        self.t = -1.0
+        self.t_init = 0.0
+        self._acc_sum = np.zeros(3)
+        self._mag_sum = np.zeros(3)
+        self._n_acc = 0
+        self._n_mag = 0
+        self._t_first = -1.0
+        self._baro_sum = 0.0
+        self._n_baro = 0
+        self.baro_offset = 0.0  # baro altitude at p_d = 0
+        self.origin: tuple[float, float, float] | None = None  # lat, lon [deg], alt [m MSL]
+        self.gps_ok = False
+        self.t_last_gps = -1.0
+        self.rejected = {"gps": 0, "baro": 0, "mag": 0}
+        self.accepted = {"gps": 0, "baro": 0, "mag": 0}
+        self.last_gps_ratio = 0.0
+
+    # --- the filter -----------------------------------------------------------------------------
+    def imu(self, t: float, gyro: np.ndarray, accel: np.ndarray) -> None:
+        """Predict with one IMU sample at simulated time ``t`` [s]."""
+        if not self.initialised:
+            if self._t_first < 0:
+                self._t_first = t
+            self._acc_sum += accel
+            self._n_acc += 1
+            self.t = t
+            return
+        dt = t - self.t
+        self.t = t
+        if dt <= 0.0 or dt > 0.1:
+            return
+        predict(self.x, self.P, gyro, accel, dt, self.cfg.g, self.noise, self._R, self._F, self._T)
+        i = self._hi
+        self.hist_t[i] = t
+        self.hist_p[i] = self.x[P0 : P0 + 3]
+        self.hist_v[i] = self.x[V0 : V0 + 3]
+        self._hi = (i + 1) % HIST
+
+    def mag(self, m_body: np.ndarray) -> None:
+        """Magnetometer sample (body frame, any unit)."""
+        if not self.initialised:
+            self._mag_sum += m_body
+            self._n_mag += 1
+            self._try_init()
+            return
+        psi_m = mag_heading(self.x[Q0 : Q0 + 4], m_body, self.cfg.declination)
+        r = fuse_heading(
+            self.x, self.P, psi_m, self.cfg.mag_heading**2, self.cfg.gate, self._H, self._K, self._PH
+        )
+        self._count("mag", r)
+
+    def baro(self, alt: float) -> None:
+        """Barometric altitude [m]."""
+        if not self.initialised:
+            self._baro_sum += alt
+            self._n_baro += 1
+            return
+        r = fuse_down(
+            self.x, self.P, -(alt - self.baro_offset), self.cfg.baro**2, self.cfg.gate, self._H, self._K,
+            self._PH,
+        )  # fmt: skip
+        self._count("baro", r)
+
+    def gps(self, t_valid: float, ned: np.ndarray, vel: np.ndarray) -> None:
+        """GPS position (NED about the origin) [m] and velocity [m/s], valid at ``t_valid`` [s]."""
+        self.t_last_gps = self.t
+        if not self.initialised:
+            self._gps_first = (ned.copy(), vel.copy())
+            self._try_init()
+            return
+        j = self._lookup(t_valid)
+        past_p = self.hist_p[j].copy() if j >= 0 else self.x[P0 : P0 + 3].copy()
+        past_v = self.hist_v[j].copy() if j >= 0 else self.x[V0 : V0 + 3].copy()
+        c = self.cfg
+        n_rej = fuse_gps(
+            self.x, self.P, ned, vel, past_p, past_v, c.gps_pos_h**2, c.gps_pos_v**2, c.gps_vel**2,
+            c.gate, self._H, self._K, self._PH, self._ratios,
+        )  # fmt: skip
+        self.last_gps_ratio = float(np.max(np.abs(self._ratios)))
+        self.rejected["gps"] += n_rej
+        self.accepted["gps"] += 6 - n_rej
+        self.gps_ok = n_rej < 6
+
+    def _lookup(self, t_valid: float) -> int:
+        d = np.abs(self.hist_t - t_valid)
+        j = int(np.argmin(d))
+        return j if d[j] < 0.01 and self.hist_t[j] >= 0 else -1
+
+    def _count(self, name: str, ratio: float) -> None:
+        if abs(ratio) > self.cfg.gate:
+            self.rejected[name] += 1
+        else:
+            self.accepted[name] += 1
+
+    def _try_init(self) -> None:
+        """Start the filter once ``init_time`` of accelerometer, a magnetometer and a GPS fix exist."""
+        if self._n_acc == 0 or self._n_mag == 0 or not hasattr(self, "_gps_first"):
+            return
+        if self.t - self._t_first < self.cfg.init_time:
+            return
+        a = self._acc_sum / self._n_acc
+        m = self._mag_sum / self._n_mag
+        phi = math.atan2(-a[1], -a[2])
+        theta = math.atan2(a[0], math.hypot(a[1], a[2]))
+        q = np.array([1.0, 0.0, 0.0, 0.0])
+        q[:] = _euler_quat(phi, theta, 0.0)
+        psi = float(mag_heading(q, m, self.cfg.declination))
+        self.x[:] = 0.0
+        self.x[Q0 : Q0 + 4] = _euler_quat(phi, theta, psi)
+        ned, vel = self._gps_first
+        self.x[P0 : P0 + 3] = ned
+        self.x[V0 : V0 + 3] = vel
+        if self._n_baro:
+            self.baro_offset = self._baro_sum / self._n_baro + ned[2]
+        sd = np.array([0.03] * 2 + [0.1] + [0.3] * 3 + [1.0] * 3 + [0.005] * 3 + [0.1] * 3)
+        self.P[:] = np.diag(sd**2)
+        self.initialised = True
+        self.t_init = self.t
+
+    # --- outputs --------------------------------------------------------------------------------
+    def euler(self) -> tuple[float, float, float]:
+        return quat_euler(self.x[Q0 : Q0 + 4])
+
+    @property
+    def q(self) -> np.ndarray:
+        return self.x[Q0 : Q0 + 4]
+
+    @property
+    def vel(self) -> np.ndarray:
+        return self.x[V0 : V0 + 3]
+
+    @property
+    def pos(self) -> np.ndarray:
+        return self.x[P0 : P0 + 3]
+
+    @property
+    def gyro_bias(self) -> np.ndarray:
+        return self.x[BG0 : BG0 + 3]
+
+    def std(self) -> np.ndarray:
+        return np.sqrt(np.maximum(np.diag(self.P), 0.0))
+
+    def converged(self) -> tuple[bool, str]:
+        """(ok, reason): the filter runs, has GPS, and its attitude, velocity and position are known."""
+        if not self.initialised:
+            return False, "estimator initialising"
+        if self.t - self.t_init < 3.0:
+            return False, "estimator settling"
+        if self.t - self.t_last_gps > 1.0 or not self.gps_ok:
+            return False, "no GPS"
+        sd = self.std()
+        if max(sd[0], sd[1]) > 0.02:
+            return False, "attitude not converged"
+        if sd[2] > 0.08:
+            return False, "heading not converged"
+        if max(sd[3:6]) > 0.3:
+            return False, "velocity not converged"
+        if max(sd[6:9]) > 1.5:
+            return False, "position not converged"
+        return True, ""
+
+
+def _euler_quat(phi: float, theta: float, psi: float) -> np.ndarray:
+    from heli_sitl.model.frames import euler_to_quat
+
+    return euler_to_quat(phi, theta, psi)

@@ -1,0 +1,122 @@
+"""Mission expectations (tolerance bands, named events, limits) and the metric baselines of CI.
+
+An expectations file ``NAME.expect.toml`` sits beside ``NAME.plan``::
+
+    max_time_s = 120                 # simulated seconds from start to disarm
+    [limits]                         # metric name -> largest allowed value
+    touchdown_speed_ms = 0.5
+    [[band]]                         # a quantity inside [low, high] for at least min_duration_s
+    name = "dash"   quantity = "speed_h"   low = 13.5   high = 14.5   min_duration_s = 4.0
+    [[event]]                        # a named event that must happen (touchdown, item_reached, ...)
+    name = "touchdown"
+    [baseline]                       # regression slack: new <= base * (1 + rel) + abs
+    rel = 0.3   abs = 0.05
+
+Baselines (``missions/baselines/NAME.json``) hold the scalar metrics of an accepted flight; they move
+only when someone rewrites them with ``heli-sitl fly --write-baseline`` and commits the change.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import tomllib
+from pathlib import Path
+
+import numpy as np
+
+from autopilot.metrics import speed_band_duration
+
+QUANTITIES = ("speed_h", "climb")
+# metrics compared with the baseline: all "lower is better"
+REGRESSION_SUFFIXES = ("_m", "_ms", "_deg", "_pct")
+
+
+class ExpectationError(ValueError):
+    """An expectations or baseline file that cannot be read."""
+
+
+def load(path: str | Path) -> dict:
+    p = Path(path)
+    try:
+        data = tomllib.loads(p.read_text())
+    except (OSError, tomllib.TOMLDecodeError) as exc:
+        raise ExpectationError(f"{p}: {exc}") from exc
+    unknown = set(data) - {"max_time_s", "limits", "band", "event", "baseline", "description"}
+    if unknown:
+        raise ExpectationError(f"{p}: unknown keys {sorted(unknown)}")
+    for b in data.get("band", []):
+        if b.get("quantity") not in QUANTITIES:
+            raise ExpectationError(f"{p}: band {b.get('name')!r}: quantity must be one of {QUANTITIES}")
+        for k in ("low", "high", "min_duration_s"):
+            if not isinstance(b.get(k), int | float):
+                raise ExpectationError(f"{p}: band {b.get('name')!r}: {k} must be a number")
+    return data
+
+
+def check(expect: dict, metrics: dict, log: np.ndarray) -> list[str]:
+    """Failures (empty: all expectations met)."""
+    fails = []
+    t_max = expect.get("max_time_s")
+    if t_max is not None and not metrics.get("flight_time_s", math.inf) <= t_max:
+        fails.append(f"flight time {metrics.get('flight_time_s')} s > {t_max} s")
+    for name, limit in expect.get("limits", {}).items():
+        v = metrics.get(name)
+        if v is None or not isinstance(v, int | float) or not math.isfinite(v):
+            fails.append(f"{name}: not measured")
+        elif v > limit:
+            fails.append(f"{name} = {v:.3f} > {limit}")
+    for b in expect.get("band", []):
+        dur = speed_band_duration(log, b["low"], b["high"], vertical=b["quantity"] == "climb")
+        metrics.setdefault("bands", {})[b.get("name", b["quantity"])] = dur
+        if dur < b["min_duration_s"]:
+            fails.append(
+                f"band {b.get('name')!r}: {b['quantity']} in [{b['low']}, {b['high']}] for {dur:.2f} s "
+                f"< {b['min_duration_s']} s"
+            )
+    names = {e["name"] for e in metrics.get("events", [])}
+    for e in expect.get("event", []):
+        if e["name"] not in names:
+            fails.append(f"event {e['name']!r} did not happen")
+    return fails
+
+
+def scalar_metrics(metrics: dict) -> dict[str, float]:
+    """The regression metrics: finite scalars whose names end in a unit of error, and the flight time."""
+    out = {}
+    for k, v in metrics.items():
+        if (
+            isinstance(v, int | float)
+            and math.isfinite(v)
+            and (k.endswith(REGRESSION_SUFFIXES) or k == "flight_time_s")
+        ):
+            out[k] = float(v)
+    return out
+
+
+def compare_baseline(
+    metrics: dict, baseline_path: str | Path, rel: float = 0.3, abs_: float = 0.05
+) -> list[str]:
+    """Regressions against a committed baseline: a metric worse than base * (1 + rel) + abs."""
+    p = Path(baseline_path)
+    try:
+        base = json.loads(p.read_text())["metrics"]
+    except (OSError, KeyError, json.JSONDecodeError) as exc:
+        raise ExpectationError(f"{p}: not a baseline file ({exc})") from exc
+    now = scalar_metrics(metrics)
+    fails = []
+    for k, b in base.items():
+        if k not in now:
+            fails.append(f"{k}: in the baseline but not measured")
+            continue
+        lim = b * (1.0 + rel) + abs_
+        if now[k] > lim:
+            fails.append(f"{k} = {now[k]:.4g} worse than baseline {b:.4g} (limit {lim:.4g})")
+    return fails
+
+
+def write_baseline(metrics: dict, path: str | Path, why: str) -> None:
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    Path(path).write_text(
+        json.dumps({"why": why, "metrics": scalar_metrics(metrics)}, indent=2, sort_keys=True) + "\n"
+    )

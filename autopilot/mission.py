@@ -1,0 +1,205 @@
+"""Missions: the items the executor flies, QGroundControl ``.plan`` files, straight-line tracking.
+
+Items follow MAVLink's MISSION_ITEM_INT: ``command`` (MAV_CMD), ``frame`` (MAV_FRAME), params 1-4,
+``x``/``y`` latitude/longitude [degE7 as int, or deg here as float], ``z`` altitude [m]. Supported:
+
+- NAV_WAYPOINT (16): p1 hold time [s], p2 acceptance radius [m] (0: NAV_ACC_RAD), p4 yaw [deg]
+  (NaN: face along the track);
+- NAV_LOITER_TIME (19): p1 time [s] at the position;
+- NAV_RETURN_TO_LAUNCH (20); NAV_LAND (21) at x, y (0, 0: where it is); NAV_TAKEOFF (22) to z;
+- DO_CHANGE_SPEED (178): p1 speed type (0 air, 1 ground: horizontal; 2 climb; 3 descent), p2 speed
+  [m/s] (-1 or NaN: unchanged).
+
+Frames: GLOBAL (0) / GLOBAL_INT (5) with AMSL altitude, GLOBAL_RELATIVE_ALT (3) /
+GLOBAL_RELATIVE_ALT_INT (6) with altitude above home, MISSION (2) for DO commands.
+
+Tracking: between two waypoints the reference point moves along the straight 3-D line at the
+commanded speed, accelerating and braking at MPC_ACC_HOR, with the vertical speed limited to the
+climb/descent limits; the controller follows the reference point and its velocity (feed-forward).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+NAV_WAYPOINT = 16
+NAV_LOITER_TIME = 19
+NAV_RETURN_TO_LAUNCH = 20
+NAV_LAND = 21
+NAV_TAKEOFF = 22
+DO_CHANGE_SPEED = 178
+SUPPORTED = {NAV_WAYPOINT, NAV_LOITER_TIME, NAV_RETURN_TO_LAUNCH, NAV_LAND, NAV_TAKEOFF, DO_CHANGE_SPEED}
+NAV_COMMANDS = {NAV_WAYPOINT, NAV_LOITER_TIME, NAV_RETURN_TO_LAUNCH, NAV_LAND, NAV_TAKEOFF}
+
+FRAME_GLOBAL, FRAME_MISSION, FRAME_GLOBAL_REL = 0, 2, 3
+FRAME_GLOBAL_INT, FRAME_GLOBAL_REL_INT = 5, 6
+FRAMES_AMSL = {FRAME_GLOBAL, FRAME_GLOBAL_INT}
+FRAMES_REL = {FRAME_GLOBAL_REL, FRAME_GLOBAL_REL_INT}
+
+
+class MissionError(ValueError):
+    """A mission or plan file that cannot be flown; ``result`` is the MAV_MISSION_RESULT."""
+
+    def __init__(self, message: str, result: int = 1) -> None:
+        super().__init__(message)
+        self.result = result
+
+
+@dataclass
+class Item:
+    seq: int
+    command: int
+    frame: int = FRAME_GLOBAL_REL_INT
+    params: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+    lat: float = 0.0  # deg
+    lon: float = 0.0  # deg
+    alt: float = 0.0  # m
+    autocontinue: bool = True
+
+
+def check_item(item: Item) -> None:
+    """Raise MissionError (with its MAV_MISSION_RESULT) when the executor cannot fly ``item``."""
+    if item.command not in SUPPORTED:
+        raise MissionError(f"item {item.seq}: command {item.command} not supported", 3)  # UNSUPPORTED
+    if item.command in NAV_COMMANDS and item.command != NAV_RETURN_TO_LAUNCH:
+        if item.frame not in FRAMES_AMSL | FRAMES_REL:
+            raise MissionError(f"item {item.seq}: frame {item.frame} not supported", 2)  # UNSUPPORTED_FRAME
+        for v in (item.lat, item.lon, item.alt):
+            if not math.isfinite(v):
+                raise MissionError(f"item {item.seq}: coordinate not finite", 6)  # INVALID_PARAM5_X
+        if not (-90.0 <= item.lat <= 90.0 and -180.0 <= item.lon <= 180.0):
+            raise MissionError(f"item {item.seq}: latitude/longitude out of range", 6)
+        if item.command != NAV_LAND and item.alt < -50.0 and item.frame in FRAMES_REL:
+            raise MissionError(f"item {item.seq}: altitude {item.alt} m below home", 8)  # INVALID_PARAM7
+    if item.command == NAV_WAYPOINT:
+        hold, acc = item.params[0], item.params[1]
+        if not (math.isfinite(hold) and 0.0 <= hold <= 3600.0) or not (math.isfinite(acc) and acc >= 0.0):
+            raise MissionError(f"item {item.seq}: hold time or acceptance radius invalid", 5)  # PARAM1
+    if item.command == NAV_LOITER_TIME and not (math.isfinite(item.params[0]) and item.params[0] >= 0.0):
+        raise MissionError(f"item {item.seq}: loiter time invalid", 5)
+
+
+# ------------------------------------------------------------------------------------------------------
+# QGroundControl .plan files
+# ------------------------------------------------------------------------------------------------------
+def read_plan(path: str | Path) -> tuple[list[Item], tuple[float, float, float] | None]:
+    """Items and planned home (lat, lon, alt) of a QGroundControl ``.plan`` file (simple items only)."""
+    p = Path(path)
+    try:
+        data = json.loads(p.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise MissionError(f"{p}: not a readable plan file ({exc})") from exc
+    if not isinstance(data, dict) or data.get("fileType") != "Plan" or "mission" not in data:
+        raise MissionError(f"{p}: not a QGroundControl plan (fileType 'Plan' with a 'mission')")
+    mission = data["mission"]
+    items: list[Item] = []
+    for k, raw in enumerate(mission.get("items", [])):
+        if raw.get("type") != "SimpleItem":
+            raise MissionError(f"{p}: item {k}: only SimpleItem is supported, not {raw.get('type')!r}")
+        params = [float("nan") if v is None else float(v) for v in raw.get("params", [])]
+        if len(params) != 7:
+            raise MissionError(f"{p}: item {k}: 'params' must hold 7 numbers")
+        item = Item(
+            seq=len(items), command=int(raw["command"]), frame=int(raw.get("frame", FRAME_GLOBAL_REL)),
+            params=(params[0], params[1], params[2], params[3]), lat=params[4], lon=params[5],
+            alt=params[6], autocontinue=bool(raw.get("autoContinue", True)),
+        )  # fmt: skip
+        if item.command in (NAV_RETURN_TO_LAUNCH, DO_CHANGE_SPEED):
+            item.lat = 0.0 if not math.isfinite(item.lat) else item.lat
+            item.lon = 0.0 if not math.isfinite(item.lon) else item.lon
+            item.alt = 0.0 if not math.isfinite(item.alt) else item.alt
+        try:
+            check_item(item)
+        except MissionError as exc:
+            raise MissionError(f"{p}: {exc}", exc.result) from exc
+        items.append(item)
+    if not items:
+        raise MissionError(f"{p}: the mission has no items")
+    home = mission.get("plannedHomePosition")
+    return items, (tuple(float(v) for v in home) if home else None)
+
+
+def write_plan(
+    path: str | Path, items: list[Item], home: tuple[float, float, float], cruise: float = 5.0
+) -> None:
+    """Write ``items`` as a QGroundControl ``.plan`` file (version 1, mission version 2)."""
+    out = []
+    for i, it in enumerate(items):
+        out.append(
+            {
+                "type": "SimpleItem", "autoContinue": it.autocontinue, "command": it.command,
+                "doJumpId": i + 1, "frame": it.frame,
+                "params": [None if not math.isfinite(v) else v for v in it.params] + [it.lat, it.lon, it.alt],
+            }
+        )  # fmt: skip
+    data = {
+        "fileType": "Plan", "version": 1, "groundStation": "heli-sitl",
+        "geoFence": {"circles": [], "polygons": [], "version": 2},
+        "rallyPoints": {"points": [], "version": 2},
+        "mission": {
+            "version": 2, "firmwareType": 12, "vehicleType": 4, "cruiseSpeed": cruise, "hoverSpeed": cruise,
+            "globalPlanAltitudeMode": 1, "items": out, "plannedHomePosition": list(home),
+        },
+    }  # fmt: skip
+    Path(path).write_text(json.dumps(data, indent=4) + "\n")
+
+
+# ------------------------------------------------------------------------------------------------------
+# straight-line tracking
+# ------------------------------------------------------------------------------------------------------
+@dataclass
+class Track:
+    """A reference point moving from ``a`` to ``b`` (NED [m]) at up to ``speed``, accel-limited.
+
+    ``s`` is the distance travelled along the line, ``v`` the reference speed along it.
+    """
+
+    a: np.ndarray
+    b: np.ndarray
+    speed: float
+    accel: float
+    v_up: float
+    v_dn: float
+    s: float = 0.0
+    v: float = 0.0
+    length: float = field(init=False)
+    unit: np.ndarray = field(init=False)
+
+    def __post_init__(self) -> None:
+        d = self.b - self.a
+        self.length = float(np.linalg.norm(d))
+        self.unit = d / self.length if self.length > 1e-9 else np.zeros(3)
+        # vertical speed limit scales the speed along a climbing or descending line
+        if abs(self.unit[2]) > 1e-9:
+            lim = self.v_up if self.unit[2] < 0 else self.v_dn
+            self.speed = min(self.speed, lim / abs(self.unit[2]))
+
+    def step(self, dt: float, v0: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Advance the reference by ``dt`` [s]; returns its position and velocity (NED)."""
+        remaining = self.length - self.s
+        v_brake = math.sqrt(max(2.0 * self.accel * remaining, 0.0))
+        target = min(self.speed, v_brake)
+        if self.v < target:
+            self.v = min(target, self.v + self.accel * dt)
+        else:
+            self.v = max(target, self.v - self.accel * dt)
+        self.s = min(self.length, self.s + self.v * dt)
+        if self.s >= self.length:
+            self.v = 0.0
+        return self.a + self.unit * self.s, self.unit * self.v
+
+    @property
+    def done(self) -> bool:
+        return self.s >= self.length
+
+    def errors(self, p: np.ndarray) -> tuple[float, float]:
+        """(cross-track [m], along-track [m]: ahead of the reference positive) of a position ``p``."""
+        r = p - self.a
+        along = float(r @ self.unit)
+        cross = float(np.linalg.norm(r - along * self.unit))
+        return cross, along - self.s

@@ -1,0 +1,125 @@
+"""The one table of the autopilot's gains and limits, PX4 parameter names where PX4 has one.
+
+Each entry: name, default, minimum, maximum, unit, description. Gains whose default is ``None`` are
+derived from the vehicle's linearized model by :func:`autopilot.control.derive_gains` (see
+docs/autopilot.md); a value set by the user replaces the derived one. ``ParamTable`` keeps the values,
+range-checks every set and packs the controller's float64 array, so the MAVLink PARAM protocol can
+list, read and set exactly these names.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Param:
+    name: str
+    default: float | None
+    lo: float
+    hi: float
+    unit: str
+    doc: str
+
+
+TABLE: tuple[Param, ...] = (
+    # --- body rate -> cyclic ---------------------------------------------------------------------
+    Param("MC_ROLLRATE_P", None, 0.0, 1.0, "1/(rad/s)", "roll-rate error to delta_lat"),
+    Param("MC_PITCHRATE_P", None, 0.0, 1.0, "1/(rad/s)", "pitch-rate error to delta_lon"),
+    Param(
+        "HELI_FLAP_LAT_B",
+        None,
+        0.0,
+        50.0,
+        "1/rad",
+        "estimated b_s flapping to delta_lat (rotor-mode damping)",
+    ),
+    Param("HELI_FLAP_LAT_A", None, -20.0, 20.0, "1/rad", "estimated a_s flapping to delta_lat"),
+    Param(
+        "HELI_FLAP_LON_A",
+        None,
+        0.0,
+        50.0,
+        "1/rad",
+        "estimated a_s flapping to delta_lon (rotor-mode damping)",
+    ),
+    Param("HELI_FLAP_LON_B", None, -20.0, 20.0, "1/rad", "estimated b_s flapping to delta_lon"),
+    # --- attitude -> body rate -------------------------------------------------------------------
+    Param("MC_ROLL_P", None, 0.0, 40.0, "1/s", "roll error to roll-rate setpoint"),
+    Param("MC_PITCH_P", None, 0.0, 40.0, "1/s", "pitch error to pitch-rate setpoint"),
+    Param("HELI_ATT_I", None, 0.0, 5.0, "1/(rad*s)", "attitude-error integrator to cyclic (trim error)"),
+    Param("HELI_ATT_I_MAX", 0.1, 0.0, 0.5, "1", "cyclic authority of the attitude integrator"),
+    Param("MC_ROLLRATE_MAX", 90.0, 5.0, 360.0, "deg/s", "body roll-rate limit"),
+    Param("MC_PITCHRATE_MAX", 90.0, 5.0, 360.0, "deg/s", "body pitch-rate limit"),
+    # --- heading -> yaw rate -> pedal (the helicopter's yaw gyro closes the rate loop, Eq 49) ------
+    Param("MC_YAW_P", 2.0, 0.0, 10.0, "1/s", "heading error to yaw-rate setpoint"),
+    Param("MC_YAWRATE_MAX", 60.0, 5.0, 200.0, "deg/s", "yaw-rate limit"),
+    Param("HELI_PED_FF", None, -1.0, 1.0, "1/(rad/s)", "yaw-rate setpoint to delta_ped (1 / K_a)"),
+    # --- velocity -> attitude and collective -----------------------------------------------------
+    Param("MPC_XY_VEL_P_ACC", None, 0.0, 10.0, "1/s", "horizontal velocity error to acceleration"),
+    Param("MPC_XY_VEL_I_ACC", None, 0.0, 10.0, "1/s^2", "horizontal velocity integrator"),
+    Param("MPC_XY_VEL_I_MAX", 3.0, 0.0, 10.0, "m/s^2", "horizontal integrator limit"),
+    Param("MPC_Z_VEL_P_ACC", None, 0.0, 1.0, "1/(m/s)", "vertical velocity error to delta_col"),
+    Param("MPC_Z_VEL_I_ACC", None, 0.0, 2.0, "1/m", "vertical velocity integrator to delta_col"),
+    Param("MPC_Z_VEL_I_MAX", 0.25, 0.0, 1.0, "1", "collective authority of the vertical integrator"),
+    Param("MPC_TILTMAX_AIR", 30.0, 5.0, 45.0, "deg", "tilt limit"),
+    # --- position -> velocity --------------------------------------------------------------------
+    Param("MPC_XY_P", None, 0.0, 5.0, "1/s", "horizontal position error to velocity"),
+    Param("MPC_Z_P", None, 0.0, 5.0, "1/s", "vertical position error to climb rate"),
+    Param("MPC_XY_VEL_MAX", 16.0, 0.5, 20.0, "m/s", "horizontal speed limit"),
+    Param("MPC_XY_CRUISE", 5.0, 0.5, 20.0, "m/s", "default mission speed"),
+    Param("MPC_ACC_HOR", 3.0, 0.5, 8.0, "m/s^2", "horizontal setpoint acceleration"),
+    Param("MPC_Z_VEL_MAX_UP", 3.0, 0.2, 5.0, "m/s", "climb-rate limit"),
+    Param("MPC_Z_VEL_MAX_DN", 1.5, 0.2, 4.0, "m/s", "descent-rate limit"),
+    Param("MPC_ACC_UP_MAX", 2.0, 0.2, 8.0, "m/s^2", "vertical setpoint acceleration"),
+    Param("MPC_TKO_SPEED", 1.0, 0.2, 3.0, "m/s", "takeoff climb rate"),
+    Param("MPC_LAND_SPEED", 0.4, 0.1, 1.5, "m/s", "final descent rate"),
+    Param("MPC_LAND_ALT1", 3.0, 0.5, 20.0, "m", "height below which landing slows to MPC_LAND_SPEED"),
+    # --- missions, modes, arming -----------------------------------------------------------------
+    Param("MIS_TAKEOFF_ALT", 5.0, 1.0, 100.0, "m", "takeoff height above home"),
+    Param("RTL_RETURN_ALT", 10.0, 1.0, 100.0, "m", "return height above home"),
+    Param("RTL_DESCEND_ALT", 5.0, 1.0, 100.0, "m", "height to descend to over home before landing"),
+    Param("NAV_ACC_RAD", 1.0, 0.1, 20.0, "m", "default waypoint acceptance radius"),
+    Param("COM_SPOOLUP_TIME", 6.0, 0.0, 30.0, "s", "rotor run-up time before lift-off"),
+    Param("COM_DISARM_LAND", 1.0, 0.0, 20.0, "s", "time on the ground after touchdown before disarming"),
+    Param("COM_ARM_EKF_POS", 1.5, 0.1, 5.0, "m", "pre-arm: position standard deviation limit"),
+)
+
+INDEX: dict[str, int] = {p.name: i for i, p in enumerate(TABLE)}
+BY_NAME: dict[str, Param] = {p.name: p for p in TABLE}
+
+
+class ParamError(ValueError):
+    """A parameter name or value the table does not accept."""
+
+
+class ParamTable:
+    """Values of :data:`TABLE`; ``derived`` supplies the defaults the table leaves to the model."""
+
+    def __init__(self, derived: dict[str, float]) -> None:
+        self.values = np.empty(len(TABLE))
+        for i, p in enumerate(TABLE):
+            v = p.default if p.default is not None else derived[p.name]
+            self.values[i] = v
+        self.defaults = self.values.copy()
+        self.version = 0
+
+    def __getitem__(self, name: str) -> float:
+        return float(self.values[INDEX[name]])
+
+    def set(self, name: str, value: float) -> float:
+        """Set ``name`` to ``value`` after checking the name, finiteness and range; returns it."""
+        if name not in INDEX:
+            raise ParamError(f"unknown parameter {name!r}")
+        p = BY_NAME[name]
+        if not math.isfinite(value) or not p.lo <= value <= p.hi:
+            raise ParamError(f"{name} = {value} outside [{p.lo}, {p.hi}] {p.unit}")
+        self.values[INDEX[name]] = float(value)
+        self.version += 1
+        return float(value)
+
+    def items(self) -> list[tuple[str, float]]:
+        return [(p.name, float(self.values[i])) for i, p in enumerate(TABLE)]

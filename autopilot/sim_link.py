@@ -1,0 +1,83 @@
+"""The SITL link: a TCP client speaking MAVLink 2 (common dialect), PX4's simulator convention.
+
+The SITL listens on 127.0.0.1:4560 + instance; this side connects, receives HEARTBEAT, HIL_GPS,
+HIL_STATE_QUATERNION and HIL_SENSOR, and answers each HIL_SENSOR with one HIL_ACTUATOR_CONTROLS
+(docs/sim.md). Only bytes move here; what they mean is decided in ``autopilot.core``.
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ["MAVLINK20"] = "1"
+os.environ.setdefault("MAVLINK_DIALECT", "common")
+
+import socket
+import time
+
+from pymavlink.dialects.v20 import common as mavlink
+
+LOCKSTEP_FLAG = 1  # HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP
+ARMED_FLAG = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+CUSTOM_FLAG = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+
+
+class SimLinkError(ConnectionError):
+    """The SITL cannot be reached or closed the link."""
+
+
+class SimLink:
+    """One TCP connection to the SITL with a MAVLink 2 parser; sysid 1, compid 1 (the autopilot)."""
+
+    def __init__(self, host: str = "127.0.0.1", port: int = 4560, connect_timeout: float = 30.0) -> None:
+        self.host, self.port = host, port
+        deadline = time.monotonic() + connect_timeout
+        last: OSError | None = None
+        while True:
+            try:
+                self.sock = socket.create_connection((host, port), timeout=2.0)
+                break
+            except OSError as exc:  # the SITL may still be starting: retry until the deadline
+                last = exc
+                if time.monotonic() > deadline:
+                    raise SimLinkError(f"cannot connect to the SITL at {host}:{port}: {last}") from exc
+                time.sleep(0.05)
+        self.sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        self.sock.settimeout(None)
+        self.mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+        self.mav.robust_parsing = True
+        self._controls = [0.0] * 16
+
+    def receive(self, timeout: float = 5.0) -> list:
+        """The messages in the next chunk of bytes (blocks up to ``timeout`` wall seconds)."""
+        self.sock.settimeout(timeout)
+        try:
+            data = self.sock.recv(65536)
+        except TimeoutError:
+            return []
+        if not data:
+            raise SimLinkError("the SITL closed the connection")
+        msgs = self.mav.parse_buffer(data)
+        return msgs or []
+
+    def send_actuators(self, time_usec: int, controls, armed: bool, custom_mode: int) -> None:
+        """HIL_ACTUATOR_CONTROLS answering the frame ``time_usec``: lockstep flag, armed flag in mode."""
+        c = self._controls
+        for i in range(5):
+            c[i] = float(controls[i])
+        mode = CUSTOM_FLAG | (ARMED_FLAG if armed else 0)
+        msg = self.mav.hil_actuator_controls_encode(time_usec, c, mode, LOCKSTEP_FLAG)
+        self.sock.sendall(msg.pack(self.mav))
+
+    def set_message_interval(self, msg_id: int, interval_us: float) -> None:
+        """Ask the SITL for a message at an interval (simulated time); used for ground truth."""
+        msg = self.mav.command_long_encode(
+            0, 0, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0, float(msg_id), float(interval_us), 0, 0, 0, 0, 0
+        )
+        self.sock.sendall(msg.pack(self.mav))
+
+    def close(self) -> None:
+        try:
+            self.sock.close()
+        except OSError:
+            pass

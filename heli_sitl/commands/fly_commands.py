@@ -1,0 +1,355 @@
+"""``heli-sitl fly MISSION``: fly a QGroundControl plan through the SITL and the autopilot, report metrics.
+
+Starts ``heli-sitl sim`` and ``heli-autopilot`` as two processes, acts as a ground station over
+MAVLink (uploads the mission, arms, starts it, lands it when it ends in the air), stops both, and
+prints the metrics of the flight. The scenario and expectations beside the plan
+(``NAME.scenario.toml``, ``NAME.expect.toml``) and its baseline (``baselines/NAME.json``) are used
+when present. Exit status: 0 flown and expectations met, 1 expectations or baseline not met, 2 the
+flight failed (refused mission, arming refused, timeout, crash) or bad input.
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ["MAVLINK20"] = "1"
+os.environ.setdefault("MAVLINK_DIALECT", "common")
+
+import json
+import math
+import re
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from heli_sitl.cli import CliError
+
+WALL_TIMEOUT_S = 600.0
+
+
+def add_parser(sub, name: str) -> None:
+    p = sub.add_parser(name, help="fly a mission through the SITL and the autopilot; print its metrics")
+    p.add_argument("mission", metavar="MISSION", help="QGroundControl .plan file")
+    p.add_argument("--speed", default="max", help="simulation speed: 1, K or max (default max)")
+    p.add_argument(
+        "--scenario", metavar="FILE", help="scenario TOML (default: NAME.scenario.toml beside the plan)"
+    )
+    p.add_argument("--seed", type=int, help="random seed (default: the scenario's)")
+    p.add_argument("--json", action="store_true", help="print the metrics as JSON")
+    p.add_argument("--log", metavar="DIR", help="keep the flight log in DIR (default: a temporary directory)")
+    p.add_argument(
+        "--max-time", type=float, metavar="S", help="simulated-time limit (default: expectations x1.5)"
+    )
+    p.add_argument("--no-baseline", action="store_true", help="do not compare with the committed baseline")
+    p.add_argument("--write-baseline", metavar="WHY", help="store this flight's metrics as the new baseline")
+    p.set_defaults(func=run)
+
+
+@dataclass
+class FlightResult:
+    ok: bool
+    reason: str = ""
+    log_dir: Path | None = None
+    statustext: list[str] = field(default_factory=list)
+    wall_s: float = 0.0
+    sim_s: float = 0.0
+
+
+def beside(plan: Path, suffix: str) -> Path:
+    return plan.with_name(plan.name.removesuffix(".plan") + suffix)
+
+
+class _Gcs:
+    """A minimal ground station on a UDP socket: the fly command's side of the MAVLink link."""
+
+    def __init__(self) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.settimeout(0.05)
+        self.mav = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+        self.mav.robust_parsing = True
+        self.peer: tuple[str, int] | None = None
+        self.sim_ms = 0
+        self.armed = False
+        self.custom_mode = 0
+        self.landed = 0
+        self.status: list[str] = []
+        self.acks: list = []
+        self.mission_msgs: list = []
+        self.mission_complete = False
+
+    @property
+    def port(self) -> int:
+        return self.sock.getsockname()[1]
+
+    def send(self, msg) -> None:
+        if self.peer is not None:
+            self.sock.sendto(msg.pack(self.mav), self.peer)
+
+    def pump(self, wall: float = 0.05) -> None:
+        end = time.monotonic() + wall
+        while True:
+            try:
+                data, addr = self.sock.recvfrom(65536)
+            except TimeoutError:
+                return
+            self.peer = addr
+            for m in self.mav.parse_buffer(data) or []:
+                k = m.get_type()
+                if k == "HEARTBEAT":
+                    self.armed = bool(m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+                    self.custom_mode = m.custom_mode
+                elif k in ("GLOBAL_POSITION_INT", "ATTITUDE"):
+                    self.sim_ms = max(self.sim_ms, m.time_boot_ms)
+                elif k == "EXTENDED_SYS_STATE":
+                    self.landed = m.landed_state
+                elif k == "STATUSTEXT":
+                    self.status.append(m.text)
+                elif k == "COMMAND_ACK":
+                    self.acks.append(m)
+                elif k in ("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"):
+                    self.mission_msgs.append(m)
+                elif k == "MISSION_CURRENT" and getattr(m, "mission_state", 0) == 5:
+                    self.mission_complete = True
+            if time.monotonic() > end:
+                return
+
+    def command(self, cmd: int, *params: float, timeout: float = 5.0) -> int | None:
+        p = [*params, *([0.0] * (7 - len(params)))]
+        self.acks.clear()
+        self.send(self.mav.command_long_encode(1, 1, cmd, 0, *p))
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            self.pump(0.02)
+            for a in self.acks:
+                if a.command == cmd:
+                    return a.result
+        return None
+
+    def upload(self, items, timeout: float = 10.0) -> tuple[bool, str]:
+        self.mission_msgs.clear()
+        self.send(self.mav.mission_count_encode(1, 1, len(items), 0))
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            self.pump(0.02)
+            while self.mission_msgs:
+                m = self.mission_msgs.pop(0)
+                if m.get_type() == "MISSION_ACK":
+                    if m.type == mavlink.MAV_MISSION_ACCEPTED:
+                        return True, ""
+                    name = mavlink.enums["MAV_MISSION_RESULT"][m.type].name
+                    return False, f"mission refused: {name} ({'; '.join(self.status[-2:])})"
+                it = items[m.seq]
+                self.send(
+                    self.mav.mission_item_int_encode(
+                        1, 1, it.seq, it.frame, it.command, 1 if it.seq == 0 else 0, int(it.autocontinue),
+                        *it.params, round(it.lat * 1e7), round(it.lon * 1e7), it.alt, 0,
+                    )
+                )  # fmt: skip
+        return False, "mission upload timed out"
+
+
+def _start(cmd: list[str], out: Path) -> subprocess.Popen:
+    fh = open(out, "w")
+    return subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT, text=True)
+
+
+def _stop(proc: subprocess.Popen | None) -> None:
+    if proc is None or proc.poll() is not None:
+        return
+    proc.terminate()
+    try:
+        proc.wait(timeout=10)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+
+
+def _sitl_port(out: Path, proc: subprocess.Popen, timeout: float = 60.0) -> int:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        text = out.read_text() if out.exists() else ""
+        m = re.search(r"listening on [\d.]+:(\d+)", text)
+        if m:
+            return int(m.group(1))
+        if proc.poll() is not None:
+            raise CliError(
+                f"the SITL exited at start: {text.strip().splitlines()[-1] if text.strip() else ''}"
+            )
+        time.sleep(0.02)
+    raise CliError("the SITL did not start listening")
+
+
+def fly(
+    plan: Path, scenario: Path | None, seed: int | None, speed: str, log_dir: Path, max_sim_s: float
+) -> FlightResult:
+    """Fly ``plan``: both processes started and stopped here; the flight log lands in ``log_dir``."""
+    from autopilot.mission import read_plan
+
+    items, _home = read_plan(plan)
+    log_dir.mkdir(parents=True, exist_ok=True)
+    t0 = time.monotonic()
+    sitl_cmd = [
+        sys.executable,
+        "-m",
+        "heli_sitl",
+        "sim",
+        "--port",
+        "0",
+        "--speed",
+        speed,
+        "--no-zenoh",
+        "--quiet",
+    ]
+    if scenario is not None:
+        sitl_cmd += ["--scenario", str(scenario)]
+    if seed is not None:
+        sitl_cmd += ["--seed", str(seed)]
+    gcs = _Gcs()
+    sitl = ap = None
+    res = FlightResult(ok=False, log_dir=log_dir)
+    try:
+        sitl = _start(sitl_cmd, log_dir / "sitl.out")
+        port = _sitl_port(log_dir / "sitl.out", sitl)
+        ap_cmd = [
+            sys.executable, "-m", "autopilot", "--port", str(port), "--gcs-bind", "0",
+            "--gcs-target", f"127.0.0.1:{gcs.port}", "--log", str(log_dir), "--log-truth",
+        ]  # fmt: skip
+        ap = _start(ap_cmd, log_dir / "autopilot.out")
+        end = time.monotonic() + 60.0
+        while gcs.peer is None:
+            gcs.pump(0.1)
+            if time.monotonic() > end or ap.poll() is not None:
+                res.reason = "no heartbeat from the autopilot"
+                return res
+        ok, why = gcs.upload(items)
+        if not ok:
+            res.reason = why
+            return res
+        # arm when the pre-arm checks pass (the estimator converges in the first seconds)
+        while True:
+            r = gcs.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
+            if r == mavlink.MAV_RESULT_ACCEPTED:
+                break
+            if gcs.sim_ms > 60000 or time.monotonic() - t0 > WALL_TIMEOUT_S:
+                res.reason = f"arming refused: {gcs.status[-1] if gcs.status else 'no answer'}"
+                return res
+            gcs.pump(0.05)
+        r = gcs.command(mavlink.MAV_CMD_MISSION_START, 0.0, float(len(items) - 1))
+        if r != mavlink.MAV_RESULT_ACCEPTED:
+            res.reason = f"mission start refused ({r})"
+            return res
+        t_start = gcs.sim_ms
+        land_sent = False
+        flown = False
+        while True:
+            gcs.pump(0.05)
+            flown = flown or gcs.landed in (2, 3, 4)
+            if flown and not gcs.armed:
+                break
+            if gcs.mission_complete and gcs.armed and not land_sent and gcs.landed == 2:
+                land_sent = gcs.command(mavlink.MAV_CMD_NAV_LAND) == mavlink.MAV_RESULT_ACCEPTED
+            if (gcs.sim_ms - t_start) / 1000.0 > max_sim_s:
+                res.reason = f"timeout: not landed and disarmed after {max_sim_s:.0f} s of simulated time"
+                return res
+            if time.monotonic() - t0 > WALL_TIMEOUT_S:
+                res.reason = "timeout: wall-clock limit"
+                return res
+            if ap.poll() is not None or sitl.poll() is not None:
+                res.reason = "a process exited during the flight"
+                return res
+        res.ok = True
+        return res
+    finally:
+        res.sim_s = gcs.sim_ms / 1000.0
+        res.wall_s = time.monotonic() - t0
+        res.statustext = list(gcs.status)
+        _stop(ap)
+        _stop(sitl)
+        gcs.sock.close()
+
+
+def run(args) -> int:
+    from autopilot import expectations as X
+    from autopilot.flightlog import read_log
+    from autopilot.metrics import crash_reason, flight_metrics
+    from autopilot.mission import MissionError
+
+    plan = Path(args.mission)
+    if not plan.is_file():
+        raise CliError(f"{plan}: no such mission file")
+    scenario = Path(args.scenario) if args.scenario else beside(plan, ".scenario.toml")
+    if not scenario.is_file():
+        if args.scenario:
+            raise CliError(f"{scenario}: no such scenario file")
+        scenario = None
+    exp_path = beside(plan, ".expect.toml")
+    expect = X.load(exp_path) if exp_path.is_file() else {}
+    max_sim = args.max_time or expect.get("max_time_s", 400.0) * 1.5
+    tmp = None
+    if args.log:
+        log_dir = Path(args.log)
+    else:
+        tmp = tempfile.TemporaryDirectory(prefix="heli-fly-")
+        log_dir = Path(tmp.name)
+    try:
+        try:
+            res = fly(plan, scenario, args.seed, args.speed, log_dir, max_sim)
+        except MissionError as exc:
+            raise CliError(str(exc)) from exc
+        data = events = None
+        if (log_dir / "events.csv").is_file():
+            try:
+                data, events = read_log(log_dir)
+            except (OSError, ValueError, StopIteration):
+                data = None
+        metrics: dict = {"mission": plan.name, "wall_s": res.wall_s, "sim_s": res.sim_s}
+        if data is not None and len(data) > 10:
+            metrics.update(flight_metrics(data, events))
+            crash = crash_reason(data)
+            if crash:
+                res.ok, res.reason = False, f"crash: {crash}" + (f"; {res.reason}" if res.reason else "")
+        metrics["realtime_factor"] = res.sim_s / res.wall_s if res.wall_s > 0 else math.nan
+        if not res.ok:
+            _report(metrics, args.json, [])
+            raise CliError(f"flight failed: {res.reason}")
+        fails = X.check(expect, metrics, data) if expect else []
+        base_path = plan.parent / "baselines" / (plan.name.removesuffix(".plan") + ".json")
+        if args.write_baseline:
+            X.write_baseline(metrics, base_path, args.write_baseline)
+        elif base_path.is_file() and not args.no_baseline:
+            b = expect.get("baseline", {})
+            fails += X.compare_baseline(metrics, base_path, b.get("rel", 0.3), b.get("abs", 0.05))
+        metrics["failures"] = fails
+        _report(metrics, args.json, fails)
+        return 1 if fails else 0
+    finally:
+        if tmp is not None:
+            tmp.cleanup()
+
+
+def _report(metrics: dict, as_json: bool, fails: list[str]) -> None:
+    if as_json:
+        print(json.dumps(metrics, indent=2, default=float))
+        return
+    sim_s, wall_s = metrics.get("sim_s", 0.0), metrics.get("wall_s", 0.0)
+    rtf = metrics.get("realtime_factor", 0.0)
+    name = metrics.get("mission")
+    print(f"mission {name}: {sim_s:.1f} s simulated in {wall_s:.1f} s ({rtf:.1f}x real time)")
+    for k, v in metrics.items():
+        if isinstance(v, float) and k not in ("sim_s", "wall_s", "realtime_factor"):
+            print(f"  {k:32s} {v:10.3f}")
+    for leg in metrics.get("legs", []):
+        keys = ("length_m", "cross_track_max_m", "along_track_max_m", "overshoot_m", "speed_err_rms_ms")
+        parts = [f"{k}={leg[k]:.2f}" for k in keys if k in leg]
+        print(f"  leg {leg['seq']}: " + " ".join(parts))
+    for name, dur in metrics.get("bands", {}).items():
+        print(f"  band {name!r}: {dur:.2f} s")
+    for f in fails:
+        print(f"  FAIL {f}")

@@ -28,7 +28,8 @@ API (stable):
   SISO; ``x`` and ``y`` may be arrays or lists of arrays (several records).
 - :func:`estimate_miso` ``(t_or_dt, X, Y, ...) -> MisoResponse``; ``X`` (n, n_in), ``Y`` (n, n_out) or
   lists of them.
-- :func:`bode` ``(H) -> (mag_dB, phase_deg)``; :func:`log_grid`; :func:`random_error`.
+- :func:`bode` ``(H) -> (mag_dB, phase_deg)``; :func:`log_grid`; :func:`random_error`;
+  :func:`usable_windows` (the windows a set of records supports).
 
 Frequencies are in rad/s throughout.
 """
@@ -197,6 +198,16 @@ def _segment_count(lengths: list[int], dt: float, window_s: float, overlap: floa
     nw = round(window_s / dt)
     step = max(1, round(nw * (1.0 - overlap)))
     return sum((n - nw) // step + 1 for n in lengths if n >= nw)
+
+
+def usable_windows(
+    lengths: Sequence[int], dt: float, windows_s: Sequence[float], overlap: float = 0.5, n_in: int = 1,
+    min_segments: int = 6,
+) -> list[float]:
+    """The window lengths [s] that records of these sample counts support (enough segments)."""
+    need = max(min_segments, n_in + 2)
+    return sorted(w for w in {float(x) for x in windows_s}
+                  if w > 0 and _segment_count(list(lengths), dt, w, overlap) >= need)  # fmt: skip
 
 
 def _effective_averages(count: int, overlap: float) -> float:

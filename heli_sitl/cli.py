@@ -18,6 +18,7 @@ COMMANDS: dict[str, str] = {
     "linearize": "model_commands",
     "hover-model": "model_commands",
     "simulate": "model_commands",
+    "identify": "identify_commands",
     "fly": "fly_commands",
     "sim": "sim_commands",
     "monitor": "sim_commands",

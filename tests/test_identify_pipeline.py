@@ -138,3 +138,11 @@ def test_missing_step_table_is_named(tmp_path):
     p.write_text("format = 1\n[direct]\nm = 1.0\n")
     with pytest.raises(MeasurementError, match=r"missing \[ground\]"):
         pipeline.run(p)
+
+
+def test_unknown_key_is_named(helion_steps, tmp_path):
+    bad = _edit(
+        helion_steps, tmp_path / "steps.toml", "[fine_tuning]\n", "[fine_tuning]\ndelta_colective = 0.1\n"
+    )
+    with pytest.raises(MeasurementError, match=r"unknown key 'delta_colective' in \[fine_tuning\]"):
+        pipeline.run(bad)

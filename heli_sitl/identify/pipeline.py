@@ -112,7 +112,55 @@ def load_steps(path: str | Path) -> tuple[dict[str, Any], Path]:
     for section in ("direct", "ground", "wind_tunnel", "flight", "fine_tuning"):
         if section not in doc:
             raise MeasurementError(f"{p}: missing [{section}] table (step data)")
+    _check_keys(doc, p)
     return doc, p.parent
+
+
+_DIRECT_KEYS = {
+    "R_mr",
+    "R_sb_in",
+    "R_sb_out",
+    "R_tr",
+    "S_fx",
+    "S_fy",
+    "S_fz",
+    "S_hf",
+    "S_vf",
+    "b_mr",
+    "b_tr",
+    "c_mr",
+    "c_sb",
+    "c_tr",
+    "e_mr",
+    "g",
+    "m",
+    "n_tr",
+    "Omega_mr",
+    "rho",
+    "main_rotor_blade",
+    "stabilizer_paddle",
+}
+_KNOWN = {
+    "": {"format", "vehicle", "direct", "ground", "wind_tunnel", "flight", "fine_tuning", "assumed"},
+    "direct": _DIRECT_KEYS,
+    "ground": {"cg", "inertia", "linkage", "collective_pitch", "tail_pitch", "yaw_gyro_step"},
+    "wind_tunnel": {"fin_airspeed", "mu", "correct_aspect_ratio", *AIRFOIL_PARAMS},
+    "flight": {"pirouette", "sweeps", "coherence_min", "omega_range", "windows_s", "input_delay_s"},
+    "fine_tuning": {"delta_col", "delta_ped"},
+    "assumed": {"alpha_st", "lambda_vf"},
+}
+
+
+def _check_keys(doc: dict[str, Any], path: Path) -> None:
+    """Unknown keys are typos more often than not: name the first one."""
+    for section, known in _KNOWN.items():
+        table = doc if section == "" else doc.get(section, {})
+        if not isinstance(table, dict):
+            raise MeasurementError(f"{path}: [{section}] must be a table")
+        extra = sorted(set(table) - known)
+        if extra:
+            where = f"[{section}]" if section else "top level"
+            raise MeasurementError(f"{path}: unknown key '{extra[0]}' in {where} (known: {sorted(known)})")
 
 
 def step1(doc: dict[str, Any]) -> dict[str, Determined]:

@@ -186,3 +186,14 @@ def test_cli_errors_are_one_line(tmp_path):
         assert out.returncode == 2
         assert "Traceback" not in out.stderr
         assert len(out.stderr.strip().splitlines()) == 1
+
+
+def test_both_sweeps_in_one_recording(helion, helion_sweeps):
+    a, b = (read_csv(p) for p in helion_sweeps)
+    t = np.concatenate([a.time, b.time + a.time[-1] + a.sample_period])
+    one = Recording(t, np.vstack([a.inputs, b.inputs]), np.vstack([a.states, b.states]))
+    link = flight.Linkage(helion["A_lon"], helion["B_lat"], helion["C_lon"], helion["D_lat"], helion["K_sb"])
+    f = flight.identify_hover([one], link)
+    for k, v in TABLE5.items():
+        assert f.values[k] == pytest.approx(v, rel=0.05), k
+    assert f.J_ave < 100

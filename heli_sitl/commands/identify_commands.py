@@ -124,5 +124,18 @@ def _emit(data: dict[str, Any], as_json: bool, fit: Any, res: Any = None) -> Non
             f"  eigenvalue {m['re']:.2f} +- {abs(m['im']):.2f}i "
             f"(zeta {m['zeta']:.3f}, wn {m['wn']:.2f} rad/s)\n"
         )
+    checks = data.get("checks", {})
+    if "eq56" in checks:
+        c = checks["eq56"]
+        out.write(
+            f"  Eq 56: L_bs/M_as {c['L_bs_over_M_as']:.3f}, J_yy/J_xx {c['J_yy_over_J_xx']:.3f} "
+            f"({c['difference_percent']:+.2f} %)\n"
+        )
+    if "K_beta" in checks:
+        k = checks["K_beta"]
+        out.write(
+            f"  K_beta (Eq 53): {k['K_beta']:.2f} N*m "
+            f"(roll {k['from_roll']:.2f}, pitch {k['from_pitch']:.2f})\n"
+        )
     for w in fit.warnings:
         out.write(f"  warning: {w}\n")

@@ -235,12 +235,14 @@ def _bands(mask: np.ndarray) -> list[tuple[int, int]]:
 
 def low_coherence_bands(name: str, r: fr.FrequencyResponse, threshold: float = 0.6) -> list[Band]:
     """Bands where the coherence is below ``threshold``, each with the likely reason."""
-    peak_in = float(np.max(r.Gxx)) if r.Gxx.size else 0.0
+    good = r.coherence >= threshold
+    # input power where the response is good: a band with 1 % of it is not excited by the sweep
+    ref = float(np.median(r.Gxx[good])) if good.any() else float(np.max(r.Gxx, initial=0.0))
     bands = []
     for i0, i1 in _bands(r.coherence < threshold):
         sl = slice(i0, i1 + 1)
         g = float(np.mean(r.coherence[sl]))
-        if peak_in <= 0 or float(np.max(r.Gxx[sl])) < 1e-3 * peak_in:
+        if ref <= 0 or float(np.median(r.Gxx[sl])) < 1e-2 * ref:
             reason = "the input has (almost) no power there: the sweep does not cover this band"
         elif g < 0.1:
             reason = "the output does not follow the input there: no excitation of this axis, or noise"

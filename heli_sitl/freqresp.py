@@ -201,13 +201,20 @@ def _segment_count(lengths: list[int], dt: float, window_s: float, overlap: floa
 
 
 def usable_windows(
-    lengths: Sequence[int], dt: float, windows_s: Sequence[float], overlap: float = 0.5, n_in: int = 1,
+    lengths: Sequence[int],
+    dt: float,
+    windows_s: Sequence[float],
+    overlap: float = 0.5,
+    n_in: int = 1,
     min_segments: int = 6,
 ) -> list[float]:
     """The window lengths [s] that records of these sample counts support (enough segments)."""
     need = max(min_segments, n_in + 2)
-    return sorted(w for w in {float(x) for x in windows_s}
-                  if w > 0 and _segment_count(list(lengths), dt, w, overlap) >= need)  # fmt: skip
+    return sorted(
+        w
+        for w in {float(x) for x in windows_s}
+        if w > 0 and _segment_count(list(lengths), dt, w, overlap) >= need
+    )
 
 
 def _effective_averages(count: int, overlap: float) -> float:
@@ -355,6 +362,14 @@ def estimate(
     """Composite SISO response y/x with coherence (see the module doc for the method)."""
     xs = _as_records(x, 1, "input")
     ys = _as_records(y, 1, "output")
-    m = estimate_miso(t_or_dt, [a[:, None] for a in xs], [b[:, None] for b in ys], windows_s, overlap, omega,
-                      min_cycles, min_segments)  # fmt: skip
+    m = estimate_miso(
+        t_or_dt,
+        [a[:, None] for a in xs],
+        [b[:, None] for b in ys],
+        windows_s,
+        overlap,
+        omega,
+        min_cycles,
+        min_segments,
+    )
     return m.pair(0, 0)

@@ -53,8 +53,14 @@ N_GAINS = G_OBS + 12
 # --- setpoint vector ----------------------------------------------------------------------------------
 # p_n, p_e, p_d, v_n, v_e, v_d (feed-forward), psi, pos_xy (1: position control), pos_z, integrate (2 in
 # flight: all integrators run; 1 lifting off: only the vertical one; 0 on the ground: all held)
-SP_PN, SP_PE, SP_PD, SP_VN, SP_VE, SP_VD, SP_PSI, SP_POS_XY, SP_POS_Z, SP_INTEGRATE = range(10)
-N_SP = 10
+# ... the reference's horizontal acceleration a_n, a_e (feed-forward) [m/s^2], and the track direction
+# (unit n, e) with the weight of the along-track position error (1: full; below 1 while cruising, so the
+# speed follows the velocity loop and not the slow wander of the position fix)
+(
+    SP_PN, SP_PE, SP_PD, SP_VN, SP_VE, SP_VD, SP_PSI, SP_POS_XY, SP_POS_Z, SP_INTEGRATE, SP_AN, SP_AE,
+    SP_UN, SP_UE, SP_ALONG,
+) = range(15)  # fmt: skip
+N_SP = 15
 
 # --- estimate vector ----------------------------------------------------------------------------------
 EST_PN, EST_PE, EST_PD, EST_VN, EST_VE, EST_VD, EST_PHI, EST_THETA, EST_PSI, EST_P, EST_Q, EST_R = range(12)
@@ -132,8 +138,11 @@ def cascade(
     # --- position -> velocity
     vn_sp, ve_sp, vd_sp = sp[SP_VN], sp[SP_VE], sp[SP_VD]
     if sp[SP_POS_XY] > 0.5:
-        vn_sp += G[G_XY_P] * (sp[SP_PN] - est[EST_PN])
-        ve_sp += G[G_XY_P] * (sp[SP_PE] - est[EST_PE])
+        epn = sp[SP_PN] - est[EST_PN]
+        epe = sp[SP_PE] - est[EST_PE]
+        along = (1.0 - sp[SP_ALONG]) * (epn * sp[SP_UN] + epe * sp[SP_UE])
+        vn_sp += G[G_XY_P] * (epn - along * sp[SP_UN])
+        ve_sp += G[G_XY_P] * (epe - along * sp[SP_UE])
     vh = math.hypot(vn_sp, ve_sp)
     if vh > G[G_V_MAX]:
         vn_sp *= G[G_V_MAX] / vh
@@ -145,8 +154,8 @@ def cascade(
     # --- horizontal velocity -> acceleration (NED) -> attitude in the heading frame
     en = vn_sp - est[EST_VN]
     ee = ve_sp - est[EST_VE]
-    an = G[G_V_P] * en + ist[I_VN]
-    ae = G[G_V_P] * ee + ist[I_VE]
+    an = G[G_V_P] * en + ist[I_VN] + sp[SP_AN]
+    ae = G[G_V_P] * ee + ist[I_VE] + sp[SP_AE]
     a_fwd = cpsi * an + spsi * ae
     a_rgt = -spsi * an + cpsi * ae
     theta_sp = ff[1] - a_fwd / g

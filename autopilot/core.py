@@ -25,6 +25,7 @@ from heli_sitl.model.params import Vehicle, load_vehicle
 # MAV_RESULT
 ACCEPTED, TEMPORARILY_REJECTED, DENIED, UNSUPPORTED, FAILED = 0, 1, 2, 3, 4
 FORCE_MAGIC = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2: force
+ALONG_CRUISE = 0.2  # weight of the along-track position error at cruise speed
 
 
 @dataclass
@@ -98,6 +99,25 @@ class Autopilot:
         self.ref_pos = np.zeros(3)
         self.ref_vel = np.zeros(3)
         self.frames = 0
+        self._warm_up()
+
+    def _warm_up(self) -> None:
+        """Run every compiled kernel once on scratch copies, so the first sensor frame is answered at
+        once (loading the compiled code takes tens of milliseconds)."""
+        est = Estimator(self.est.cfg)
+        ctl = C.Controller(self.vehicle, self.params)
+        z3 = np.zeros(3)
+        est.imu(0.0, z3, np.array([0.0, 0.0, -9.8]))
+        est.gps(0.0, z3, z3)
+        est.mag(np.array([0.4, 0.0, -0.1]))
+        est.baro(0.0)
+        est.imu(1.2, z3, np.array([0.0, 0.0, -9.8]))
+        est.gps(1.2, z3, z3)
+        est.imu(1.204, z3, np.array([0.0, 0.0, -9.8]))
+        est.mag(np.array([0.4, 0.0, -0.1]))
+        est.baro(0.0)
+        est.gps(1.2, z3, z3)
+        ctl.step(0.004)
 
     # ------------------------------------------------------------------------------------------------
     # sensor input
@@ -141,6 +161,16 @@ class Autopilot:
         if self._landing():
             return Landed.LANDING
         return Landed.IN_AIR
+
+    def stage_code(self) -> int:
+        """What the vehicle is doing, for the log: 0 other, 1 tracking, 2 holding a point, 3 landing."""
+        if self.phase != Phase.FLYING:
+            return 0
+        if self._landing():
+            return 3
+        if self.mode == Mode.HOLD or (self.mode == Mode.MISSION and self.mission.stage in ("hold", "done")):
+            return 2
+        return 1
 
     def height(self) -> float:
         """Height above the take-off point [m] (estimated)."""
@@ -319,6 +349,8 @@ class Autopilot:
             return True
         if self.mode == Mode.RTL and self._rtl_stage == "land":
             return True
+        if self.mode == Mode.MISSION and self.mission.stage == "rtl" and self._rtl_stage == "land":
+            return True
         return self.mode == Mode.MISSION and self.mission.stage == "land"
 
     def _wants_flight(self) -> bool:
@@ -400,9 +432,18 @@ class Autopilot:
     # setpoints per mode
     # ------------------------------------------------------------------------------------------------
     def _put(
-        self, pos: np.ndarray, vel: np.ndarray, yaw: float, pos_xy: bool = True, pos_z: bool = True
-    ) -> None:
+        self, pos: np.ndarray, vel: np.ndarray, yaw: float, pos_xy: bool = True, pos_z: bool = True,
+        acc: np.ndarray | None = None, track: M.Track | None = None,
+    ) -> None:  # fmt: skip
         sp = self.ctl.sp
+        sp[C.SP_ALONG] = 1.0
+        if track is not None and track.cruising:
+            sp[C.SP_UN], sp[C.SP_UE] = track.unit[0], track.unit[1]
+            sp[C.SP_ALONG] = ALONG_CRUISE
+        if acc is None:
+            sp[C.SP_AN] = sp[C.SP_AE] = 0.0
+        else:
+            sp[C.SP_AN], sp[C.SP_AE] = acc[0], acc[1]
         sp[0:3] = pos
         sp[3:6] = vel
         sp[C.SP_PSI] = yaw
@@ -488,7 +529,7 @@ class Autopilot:
                 if math.hypot(d[0], d[1]) > 2.0:
                     self._hold_yaw = math.atan2(d[1], d[0])
             pos, vel = self._track.step(dt)
-            self._put(pos, vel, self._hold_yaw)
+            self._put(pos, vel, self._hold_yaw, acc=self._track.accel_ned(), track=self._track)
             e = self.est.pos - self._track.b
             if self._track.done and math.hypot(e[0], e[1]) < P["NAV_ACC_RAD"]:
                 self._rtl_stage = "land"
@@ -562,7 +603,7 @@ class Autopilot:
         leg = ms.leg
         it = ms.items[ms.current]
         pos, vel = leg.track.step(dt)
-        self._put(pos, vel, leg.yaw)
+        self._put(pos, vel, leg.yaw, acc=leg.track.accel_ned(), track=leg.track)
         if ms.stage == "nav":
             e = self.est.pos - leg.track.b
             if leg.track.done and math.hypot(e[0], e[1]) < leg.acc_rad and abs(e[2]) < max(leg.acc_rad, 0.7):

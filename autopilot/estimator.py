@@ -101,7 +101,9 @@ def predict(
     """Strapdown propagation and covariance prediction over ``dt`` [s].
 
     ``noise`` = (gyro white [rad/s], accel white [m/s^2], gyro bias walk [rad/s/sqrt(s)],
-    accel bias walk [m/s^2/sqrt(s)]) as standard deviations; ``R``, ``F``, ``T`` are scratch.
+    accel bias walk [m/s^2/sqrt(s)], position walk [m/sqrt(s)]) as standard deviations; ``R``, ``F``,
+    ``T`` are scratch. The position walk lets the position follow the slow wander of the GPS fix
+    without reading it as a velocity or tilt error.
     """
     wx = gyro[0] - x[BG0]
     wy = gyro[1] - x[BG0 + 1]
@@ -162,10 +164,11 @@ def predict(
     qa = noise[1] * noise[1] * dt * dt
     qbg = noise[2] * noise[2] * dt
     qba = noise[3] * noise[3] * dt
+    qp = noise[4] * noise[4] * dt
     for i in range(3):
         P[E_TH + i, E_TH + i] += qg
         P[E_V + i, E_V + i] += qa
-        P[E_P + i, E_P + i] += 0.25 * qa * dt * dt
+        P[E_P + i, E_P + i] += 0.25 * qa * dt * dt + qp
         P[E_BG + i, E_BG + i] += qbg
         P[E_BA + i, E_BA + i] += qba
 
@@ -318,13 +321,14 @@ class EstimatorConfig:
     accel_noise: float = 0.15  # m/s^2 per sample
     gyro_bias_walk: float = 2e-4  # rad/s/sqrt(s)
     accel_bias_walk: float = 2e-3  # m/s^2/sqrt(s)
+    pos_walk: float = 0.3  # m/sqrt(s): the GPS fix wanders (Gauss-Markov, metres over a minute)
     gps_pos_h: float = 0.5  # m
     gps_pos_v: float = 0.8  # m
-    gps_vel: float = 0.15  # m/s
+    gps_vel: float = 0.1  # m/s
     gps_latency: float = 0.1  # s, used when the GPS message carries no time of validity
     baro: float = 0.3  # m
     mag_heading: float = 0.05  # rad
-    declination: float = 0.0  # rad, east positive
+    declination: float = 0.0035  # rad, east positive (0.2 deg at the NUS campus, Singapore)
     gate: float = 5.0  # standard deviations
     g: float = 9.781  # m/s^2, the vehicle file's g
     init_time: float = 1.0  # s of level, still sensor data averaged before the filter starts
@@ -336,7 +340,7 @@ class Estimator:
     def __init__(self, config: EstimatorConfig | None = None) -> None:
         self.cfg = config or EstimatorConfig()
         c = self.cfg
-        self.noise = np.array([c.gyro_noise, c.accel_noise, c.gyro_bias_walk, c.accel_bias_walk])
+        self.noise = np.array([c.gyro_noise, c.accel_noise, c.gyro_bias_walk, c.accel_bias_walk, c.pos_walk])
         self.x = np.zeros(N_X)
         self.x[Q0] = 1.0
         self.P = np.zeros((N_E, N_E))

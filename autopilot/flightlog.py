@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 COLUMNS = (
-    "t", "mode", "armed", "phase", "seq",
+    "t", "mode", "armed", "phase", "seq", "stage",
     "est_n", "est_e", "est_d", "est_vn", "est_ve", "est_vd", "est_phi", "est_theta", "est_psi",
     "ref_n", "ref_e", "ref_d", "ref_vn", "ref_ve", "ref_vd", "ref_psi",
     "u_lat", "u_lon", "u_col", "u_ped", "rotor",
@@ -57,7 +57,7 @@ class FlightLog:
         else:
             lg = [-1] + [math.nan] * 7
         r = [
-            ap.t, int(ap.mode), int(ap.armed), int(ap.phase), ap.mission.current,
+            ap.t, int(ap.mode), int(ap.armed), int(ap.phase), ap.mission.current, ap.stage_code(),
             *est.pos, *est.vel, phi, theta, psi,
             *ap.ref_pos, *ap.ref_vel, ap.ctl.sp[6],
             *ap.controls,

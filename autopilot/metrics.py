@@ -17,7 +17,6 @@ import math
 import numpy as np
 
 from autopilot.flightlog import INDEX as I
-from autopilot.modes import Mode, Phase
 
 
 def _col(d: np.ndarray, *names: str) -> np.ndarray:
@@ -72,8 +71,9 @@ def leg_metrics(d: np.ndarray) -> list[dict]:
 
 
 def hold_metrics(d: np.ndarray, settle_s: float = 3.0) -> dict:
-    """Position holds (Hold mode in flight, after ``settle_s``): RMS of estimate minus hold point."""
-    m = (d[:, I["mode"]] == int(Mode.HOLD)) & (d[:, I["phase"]] == int(Phase.FLYING))
+    """Position holds (Hold mode, mission holds and loiters, after ``settle_s``): RMS of estimate
+    minus hold point, and the spread of the truth position about its mean."""
+    m = d[:, I["stage"]] == 2
     if m.sum() < 2:
         return {}
     t = d[:, 0]

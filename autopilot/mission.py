@@ -167,6 +167,7 @@ class Track:
     v_dn: float
     s: float = 0.0
     v: float = 0.0
+    acc: float = 0.0  # reference acceleration along the line [m/s^2]
     length: float = field(init=False)
     unit: np.ndarray = field(init=False)
 
@@ -181,6 +182,7 @@ class Track:
 
     def step(self, dt: float, v0: float | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Advance the reference by ``dt`` [s]; returns its position and velocity (NED)."""
+        v_prev = self.v
         remaining = self.length - self.s
         v_brake = math.sqrt(max(2.0 * self.accel * remaining, 0.0))
         target = min(self.speed, v_brake)
@@ -191,7 +193,16 @@ class Track:
         self.s = min(self.length, self.s + self.v * dt)
         if self.s >= self.length:
             self.v = 0.0
+        self.acc = (self.v - v_prev) / dt if dt > 0 else 0.0
         return self.a + self.unit * self.s, self.unit * self.v
+
+    def accel_ned(self) -> np.ndarray:
+        return self.unit * self.acc
+
+    @property
+    def cruising(self) -> bool:
+        """At the commanded speed on a mostly horizontal line (not accelerating or braking)."""
+        return self.speed > 2.0 and self.v >= self.speed - 1e-9 and abs(self.unit[2]) < 0.5
 
     @property
     def done(self) -> bool:

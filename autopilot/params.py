@@ -76,7 +76,7 @@ TABLE: tuple[Param, ...] = (
     Param("MPC_Z_VEL_MAX_DN", 1.5, 0.2, 4.0, "m/s", "descent-rate limit"),
     Param("MPC_ACC_UP_MAX", 2.0, 0.2, 8.0, "m/s^2", "vertical setpoint acceleration"),
     Param("MPC_TKO_SPEED", 1.0, 0.2, 3.0, "m/s", "takeoff climb rate"),
-    Param("MPC_LAND_SPEED", 0.4, 0.1, 1.5, "m/s", "final descent rate"),
+    Param("MPC_LAND_SPEED", 0.35, 0.1, 1.5, "m/s", "final descent rate"),
     Param("MPC_LAND_ALT1", 3.0, 0.5, 20.0, "m", "height below which landing slows to MPC_LAND_SPEED"),
     # --- missions, modes, arming -----------------------------------------------------------------
     Param("MIS_TAKEOFF_ALT", 5.0, 1.0, 100.0, "m", "takeoff height above home"),

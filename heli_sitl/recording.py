@@ -207,3 +207,136 @@ def read_csv(
         extra={h: v for h, v in col.items() if h not in known},
         source=where,
     )
+
+
+# --- MAVLink telemetry logs (.tlog) -----------------------------------------------------------------
+
+
+def read_tlog(
+    path: str | Path,
+    states: str = "truth",
+    home: tuple[float, float, float] | None = None,
+) -> Recording:
+    """A recording from a MAVLink telemetry log (pymavlink's .tlog format) of a SITL or autopilot link.
+
+    Inputs: ``HIL_ACTUATOR_CONTROLS`` controls[0..3] as the SITL applies them (clamped, a non-finite
+    channel keeps its last value), held from each message to the next (zero
+    before the first). States, one row per state message:
+
+    - ``states="truth"``: ``HIL_STATE_QUATERNION`` (the simulator's ground truth; position
+      resolution 1e-7 deg and 1 mm, velocity 1 cm/s, specific force 1 mG), accelerometer from it;
+    - ``states="estimate"``: the autopilot's ``ATTITUDE`` rows with the latest ``LOCAL_POSITION_NED``
+      (held), accelerometer from the latest ``HIGHRES_IMU`` or ``HIL_SENSOR`` when present.
+
+    Time is the log's own time stamp, from the first message. Geodetic positions become NED about
+    ``home`` (lat, lon [deg], alt [m] MSL of the ground), by default the log's
+    ``GPS_GLOBAL_ORIGIN``, else the first position. The flapping angles a_s, b_s are not in these
+    messages: their columns are NaN. ``extra`` holds ``rotor_run`` and ``armed``.
+    """
+    import os
+
+    from heli_sitl.model.frames import euler_to_quat, geodetic_to_ned, quat_to_euler, quat_to_R
+
+    if states not in ("truth", "estimate"):
+        raise RecordingError(f"states must be 'truth' or 'estimate', got {states!r}")
+    where = str(path)
+    if not Path(path).is_file():
+        raise RecordingError(f"{where}: no such file")
+    os.environ["MAVLINK20"] = "1"
+    from pymavlink import mavutil
+
+    try:
+        log = mavutil.mavlink_connection(where, dialect="common", robust_parsing=True)
+    except Exception as exc:
+        raise RecordingError(f"{where}: cannot open as a MAVLink log ({exc})") from None
+    g0 = 9.80665
+    nan = math.nan  # the flapping angles a_s, b_s are not in these messages
+    t0: float | None = None
+    cmd_t: list[float] = []
+    cmd_u: list[list[float]] = []
+    cmd_extra: list[tuple[float, float]] = []
+    last_u, last_run = [0.0, 0.0, 0.0, 0.0], 0.0
+    rows: list[tuple[float, list[float], list[float] | None]] = []
+    origin = home
+    first_geo: tuple[float, float, float] | None = None
+    last_pos: list[float] | None = None
+    last_acc: list[float] | None = None
+    types = ["HIL_ACTUATOR_CONTROLS", "GPS_GLOBAL_ORIGIN"]
+    types += (
+        ["HIL_STATE_QUATERNION"] if states == "truth" else ["ATTITUDE", "LOCAL_POSITION_NED", "HIGHRES_IMU"]
+    )
+    types += [] if states == "truth" else ["HIL_SENSOR"]
+    geo: list[tuple[float, float, float, float, list[float], list[float], list[float]]] = []
+    while True:
+        try:
+            m = log.recv_match(type=types)
+        except Exception as exc:
+            raise RecordingError(f"{where}: unreadable MAVLink log ({exc})") from None
+        if m is None:
+            break
+        ts = float(m._timestamp)
+        if t0 is None:
+            t0 = ts
+        t = round(ts - t0, 6)
+        kind = m.get_type()
+        if kind == "HIL_ACTUATOR_CONTROLS":
+            # as the SITL applies them: clamped to [-1, 1], a non-finite channel holds its last value
+            c = list(m.controls)
+            last_u = [max(-1.0, min(1.0, v)) if math.isfinite(v) else last_u[i] for i, v in enumerate(c[:4])]
+            if math.isfinite(c[4]):
+                last_run = 1.0 if c[4] >= 0.5 else 0.0
+            cmd_t.append(t)
+            cmd_u.append(last_u)
+            cmd_extra.append((last_run, 1.0 if m.mode & 128 else 0.0))
+        elif kind == "GPS_GLOBAL_ORIGIN" and home is None:
+            origin = (m.latitude * 1e-7, m.longitude * 1e-7, m.altitude * 1e-3)
+        elif kind == "HIL_STATE_QUATERNION":
+            lat, lon, alt = m.lat * 1e-7, m.lon * 1e-7, m.alt * 1e-3
+            if first_geo is None:
+                first_geo = (lat, lon, alt)
+            acc = [m.xacc * g0 / 1000.0, m.yacc * g0 / 1000.0, m.zacc * g0 / 1000.0]
+            geo.append((t, lat, lon, alt, list(m.attitude_quaternion), [m.vx / 100, m.vy / 100, m.vz / 100],
+                        [m.rollspeed, m.pitchspeed, m.yawspeed, *acc]))  # fmt: skip
+        elif kind == "LOCAL_POSITION_NED":
+            last_pos = [m.x, m.y, m.z, m.vx, m.vy, m.vz]
+        elif kind in ("HIGHRES_IMU", "HIL_SENSOR"):
+            last_acc = [m.xacc, m.yacc, m.zacc]
+        elif kind == "ATTITUDE" and last_pos is not None:
+            phi, theta, psi = m.roll, m.pitch, m.yaw
+            R = quat_to_R(euler_to_quat(phi, theta, psi))
+            vb = R.T @ np.array(last_pos[3:6])
+            x = [*last_pos[:3], *vb, m.rollspeed, m.pitchspeed, m.yawspeed, phi, theta, psi, nan, nan]
+            rows.append((t, x, None if last_acc is None else list(last_acc)))
+    if states == "truth":
+        if origin is None and first_geo is not None:
+            origin = first_geo
+        for t, lat, lon, alt, q, v_ned, rest in geo:
+            assert origin is not None
+            x_n, y_n, z_n = geodetic_to_ned(lat, lon, alt, *origin)
+            phi, theta, psi = quat_to_euler(np.asarray(q))
+            vb = quat_to_R(np.asarray(q)).T @ np.array(v_ned)
+            rows.append((t, [x_n, y_n, z_n, *vb, *rest[:3], phi, theta, psi, nan, nan], rest[3:]))
+    if not rows:
+        want = "HIL_STATE_QUATERNION" if states == "truth" else "ATTITUDE and LOCAL_POSITION_NED"
+        raise RecordingError(f"{where}: no {want} messages in the log")
+    # one row per time stamp (the last wins), in time order
+    by_t = {r[0]: r for r in rows}
+    rows = [by_t[t] for t in sorted(by_t)]
+    time_ = np.array([r[0] for r in rows])
+    X = np.array([r[1] for r in rows])
+    have_acc = all(r[2] is not None for r in rows)
+    acc = np.array([r[2] for r in rows]) if have_acc else None
+    U = np.zeros((len(rows), 4))
+    run = np.zeros(len(rows))
+    armed = np.zeros(len(rows))
+    if cmd_t:
+        idx = np.searchsorted(np.array(cmd_t), time_, side="right") - 1
+        ok = idx >= 0
+        U[ok] = np.array(cmd_u)[idx[ok]]
+        ex = np.array(cmd_extra)
+        run[ok], armed[ok] = ex[idx[ok], 0], ex[idx[ok], 1]
+    psi = np.unwrap(X[:, STATE_COLUMNS.index("psi")])
+    X[:, STATE_COLUMNS.index("psi")] = psi
+    return Recording(
+        time=time_, inputs=U, states=X, accel=acc, extra={"rotor_run": run, "armed": armed}, source=where
+    )

@@ -96,7 +96,9 @@ class SitlServer:
         self._state_us: int | None = None  # HIL_STATE_QUATERNION off until asked
         self._log_truth_us = round(1e6 / options.tlog_truth_hz) if options.tlog_truth_hz > 0 else None
         self._zenoh_state_us = round(1e6 / options.state_rate_hz) if options.state_rate_hz > 0 else None
-        self._next: dict[str, int] = {"mag": 0, "baro": 0, "gps": 0, "hb": 0, "state": 0, "log": 0, "z": 0}
+        self._next: dict[str, int] = dict.fromkeys(
+            ("mag", "baro", "gps", "hb", "rpm", "state", "log", "z"), 0
+        )
         self._next_sim_us = 0
         # inputs as received (after clamping), rotor run after the armed gate
         self.u = np.zeros(S.N_INPUTS)
@@ -124,6 +126,12 @@ class SitlServer:
         # recording
         self.tlog = mio.TlogWriter(options.tlog, int(time.time() * 1e6)) if options.tlog else None
         self._csv_rows: list[np.ndarray] = []
+        if self.tlog is not None:  # the NED origin, for readers of the log (recording.read_tlog)
+            lat, lon, alt = scenario.home
+            origin = self.mav.gps_global_origin_encode(
+                round(lat * 1e7), round(lon * 1e7), round(alt * 1000), 0
+            )
+            self.tlog.write(0, origin.pack(self.mav))
         self.zenoh = None
         if options.zenoh:
             from heli_sitl.sim.zenoh_pub import ZenohPublisher
@@ -496,6 +504,10 @@ class SitlServer:
                 t_us + self._gps_us if nxt["gps"] + self._gps_us <= t_us else nxt["gps"] + self._gps_us
             )
             bufs.append(self._gps_message(t_us))
+        if t_us >= nxt["rpm"]:
+            nxt["rpm"] += 100000
+            rpm = sim.omega * sim.vehicle["Omega_mr"] * (30.0 / math.pi)
+            bufs.append(mav.raw_rpm_encode(0, rpm).pack(mav))
         state_link = self._state_us is not None and t_us >= nxt["state"]
         state_log = self.tlog is not None and self._log_truth_us is not None and t_us >= nxt["log"]
         if state_link or state_log:

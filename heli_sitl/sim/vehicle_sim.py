@@ -240,7 +240,7 @@ class VehicleSim:
         event = None
         touching = self.touching > 0
         if touching and not self._was_touching:
-            event = Touchdown(self.t, float(sink), sink > self.config.skids.hard_landing_speed)
+            event = Touchdown(self.t, float(sink), bool(sink > self.config.skids.hard_landing_speed))
             self.touchdowns.append(event)
         self._was_touching = touching
         return event

@@ -430,14 +430,18 @@ class SitlServer:
             value = DEFAULT_STATE_INTERVAL_US if mid == mio.MSG_HIL_STATE_QUATERNION else 200000
         else:
             value = max(1, round(interval_us / self.period_us)) * self.period_us
+        if mid not in (mio.MSG_HIL_STATE_QUATERNION, mio.MSG_HIL_GPS):
+            return mavlink.MAV_RESULT_DENIED
+        # from the next frame on, on whole multiples of the interval
+        first = self.sim.t_us + self.period_us
+        if value is not None:
+            first = -(-first // value) * value
         if mid == mio.MSG_HIL_STATE_QUATERNION:
             self._state_us = value
-            self._next["state"] = self.sim.t_us + self.period_us
-        elif mid == mio.MSG_HIL_GPS:
-            self._gps_us = value
-            self._next["gps"] = self.sim.t_us + self.period_us
+            self._next["state"] = first
         else:
-            return mavlink.MAV_RESULT_DENIED
+            self._gps_us = value
+            self._next["gps"] = first
         return mavlink.MAV_RESULT_ACCEPTED
 
     # --- stepping ------------------------------------------------------------------------------------

@@ -1,0 +1,122 @@
+"""Sensor statistics over the real link match the configuration (vehicle at rest on the ground)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from heli_sitl.sim.launch import SimProcess
+from heli_sitl.sim.mavlink_io import BARO_BITS, MAG_BITS, MSG_HIL_GPS, SimClient
+
+SCENARIO = """
+[start]
+heading_deg = 30.0
+[sensors.imu]
+gyro_noise_density = 0.0002
+accel_noise_density = 0.004
+gyro_bias_instability = 0.0
+accel_bias_instability = 0.0
+gyro_turn_on = 0.0
+accel_turn_on = 0.0
+[sensors.mag]
+noise = 0.004
+field_nT = 41800.0
+declination_deg = 0.2
+inclination_deg = -15.5
+[sensors.baro]
+noise_hpa = 0.05
+drift_hpa = 0.0
+[sensors.gps]
+wander_h = 0.0
+wander_v = 0.0
+noise_h = 1.5
+noise_v = 2.5
+vel_noise_h = 0.1
+vel_noise_v = 0.2
+latency_s = 0.2
+"""
+
+
+@pytest.fixture(scope="module")
+def at_rest(tmp_path_factory):
+    path = tmp_path_factory.mktemp("scen") / "noise.toml"
+    path.write_text(SCENARIO)
+    p = SimProcess("--speed", "max", "--no-zenoh", "--scenario", str(path), "--seed", "3")
+    try:
+        c = SimClient(port=p.port)
+        sensors, gps = [], []
+        _, hs = c.frame()
+        for _ in range(5000):  # 20 s
+            c.send_controls(hs.time_usec, (0.0, 0.0, 0.45, 0.0), False)
+            others, hs = c.frame()
+            sensors.append(hs)
+            gps += [(m, hs.time_usec) for m in others if m.get_msgId() == MSG_HIL_GPS]
+        c.close()
+    finally:
+        p.kill()
+    return sensors, gps
+
+
+def test_imu_white_noise_matches_the_noise_density(at_rest):
+    sensors, _ = at_rest
+    gyro = np.array([[m.xgyro, m.ygyro, m.zgyro] for m in sensors])
+    acc = np.array([[m.xacc, m.yacc, m.zacc] for m in sensors])
+    rate = 250.0
+    # a white-noise density N sampled at f: sigma = N sqrt(f)
+    assert np.std(gyro, axis=0) == pytest.approx([0.0002 * math.sqrt(rate)] * 3, rel=0.05)
+    assert np.std(acc, axis=0) == pytest.approx([0.004 * math.sqrt(rate)] * 3, rel=0.05)
+    # no bias configured: the means are the truth at rest (specific force -g up the z axis)
+    n = len(sensors)
+    assert np.all(np.abs(gyro.mean(axis=0)) < 4 * 0.0002 * math.sqrt(rate) / math.sqrt(n))
+    assert acc.mean(axis=0) == pytest.approx(
+        [0.0, 0.0, -9.781], abs=4 * 0.004 * math.sqrt(rate) / math.sqrt(n)
+    )
+
+
+def test_magnetometer_field_declination_inclination_and_noise(at_rest):
+    sensors, _ = at_rest
+    mag = np.array([[m.xmag, m.ymag, m.zmag] for m in sensors if m.fields_updated & MAG_BITS])
+    assert len(mag) == 2000  # 100 Hz over 20 s
+    mean = mag.mean(axis=0)
+    assert np.linalg.norm(mean) == pytest.approx(0.418, abs=0.001)  # 41800 nT in gauss
+    # level, heading 30 deg: the horizontal field points 30 deg left of the nose, plus the declination
+    heading = math.degrees(math.atan2(-mean[1], mean[0]))
+    assert heading == pytest.approx(30.0 - 0.2, abs=0.1)
+    incl = math.degrees(math.atan2(mean[2], math.hypot(mean[0], mean[1])))
+    assert incl == pytest.approx(-15.5, abs=0.1)
+    assert np.std(mag, axis=0) == pytest.approx([0.004] * 3, rel=0.08)
+
+
+def test_barometer_follows_the_standard_atmosphere(at_rest):
+    sensors, _ = at_rest
+    baro = [m for m in sensors if m.fields_updated & BARO_BITS]
+    assert len(baro) == 1000  # 50 Hz
+    p = np.array([m.abs_pressure for m in baro])
+    # ICAO standard atmosphere at the CG: 25 m home plus the 0.29 m CG height on the skids
+    h = 25.0 + 0.292
+    p_isa = 1013.25 * (1 - 0.0065 * h / 288.15) ** 5.25588
+    assert p.mean() == pytest.approx(p_isa, abs=0.01)
+    assert np.std(p) == pytest.approx(0.05, rel=0.08)
+    assert np.mean([m.pressure_alt for m in baro]) == pytest.approx(h, abs=0.2)
+    assert np.mean([m.temperature for m in baro]) == pytest.approx(15.0 - 0.0065 * h, abs=0.01)
+
+
+def test_gps_noise_rate_and_latency(at_rest):
+    _, sent = at_rest
+    gps = [g for g, _ in sent]
+    assert len(gps) == 100  # 5 Hz
+    lat = np.array([g.lat for g in gps]) * 1e-7
+    alt = np.array([g.alt for g in gps]) * 1e-3
+    north = (
+        np.radians(lat - 1.2966) * 6335439.0 / (1 - 6.69438e-3 * math.sin(math.radians(1.2966)) ** 2) ** 1.5
+    )
+    assert np.std(north) == pytest.approx(1.5, rel=0.2)
+    assert np.std(alt) == pytest.approx(2.5, rel=0.2)
+    assert abs(np.mean(north)) < 4 * 1.5 / 10
+    vn = np.array([g.vn for g in gps]) / 100.0
+    assert np.std(vn) == pytest.approx(0.1, rel=0.25)
+    assert all(g.fix_type == 3 and g.eph == 212 for g in gps)  # sqrt(2) * 1.5 m, in cm
+    # latency: each report is stamped with the time of its measurement, 0.2 s before it is sent
+    assert all(t_sent - g.time_usec == 200000 for g, t_sent in sent[2:])

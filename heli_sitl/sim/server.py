@@ -150,7 +150,7 @@ class SitlServer:
         return self._rtf_sim_us * 1e-6 / self._rtf_wall if self._rtf_wall > 0 else 0.0
 
     def summary(self) -> dict[str, Any]:
-        d: dict[str, Any] = {"sim_time_s": self.sim.t_us * 1e-6, "rtf": round(self.rtf, 2)}
+        d: dict[str, Any] = {"sim_time_s": round(self.sim.t_us * 1e-6, 6), "rtf": round(self.rtf, 2)}
         d.update(self.stats)
         if self.zenoh is not None:
             d["zenoh_published"] = self.zenoh.published
@@ -462,11 +462,11 @@ class SitlServer:
         sim.set_inputs(self.u, self.run_cmd and self.armed)
         x_prev = sim.x.copy()
         t_prev = sim.t_us
+        diverged = sim.diverged
         event = sim.advance()
-        if not np.all(np.isfinite(sim.x)):
-            # an input sequence drove the model outside its domain; hold the last good state
+        if sim.diverged != diverged:
             self.stats["diverged"] += 1
-            sim.x[:] = x_prev
+            self._statustext("model out of its domain: vehicle stopped", mavlink.MAV_SEVERITY_CRITICAL)
         if self.options.csv is not None and (t_prev // self.period_us) % self.options.csv_every == 0:
             self._csv_rows.append(
                 np.concatenate([[t_prev * 1e-6], self.u, x_prev, sim.out_start[S.O_A_X : S.O_A_Z + 1]])
@@ -536,10 +536,12 @@ class SitlServer:
             flags |= mio.BARO_BITS
             self._baro = sens.sample_baro(self.home[2] - x[S.Z_N])
         m, b = self._mag, self._baro
-        self.pending = mav.hil_sensor_encode(
-            t_us, imu[0], imu[1], imu[2], imu[3], imu[4], imu[5], m[0], m[1], m[2],
-            b[0], 0.0, b[1], b[2], flags, 0,
-        ).pack(mav)  # fmt: skip
+        values = (imu[0], imu[1], imu[2], imu[3], imu[4], imu[5], m[0], m[1], m[2], b[0], 0.0, b[1], b[2])
+        try:
+            self.pending = mav.hil_sensor_encode(t_us, *values, flags, 0).pack(mav)
+        except OverflowError:  # a reading beyond float32 (a vehicle far out of its envelope)
+            values = tuple(float(np.clip(v, -3e38, 3e38)) for v in values)
+            self.pending = mav.hil_sensor_encode(t_us, *values, flags, 0).pack(mav)
         bufs.append(self.pending)
         self._frame_bufs = bufs
         if self.zenoh is not None:

@@ -109,6 +109,11 @@ def advance_period(
     return _deriv_contact(x, u, p, e, gp, e_work, F, k1, out_end)
 
 
+def _valid(x: np.ndarray) -> bool:
+    """A state the model can continue from: finite, bounded, pitch away from the Euler singularity."""
+    return bool(np.all(np.isfinite(x)) and np.max(np.abs(x)) < 1e7 and abs(x[S.THETA]) < 1.56)
+
+
 @dataclass
 class Touchdown:
     """A touchdown: simulated time [s], sink rate at contact [m/s], and whether it was hard."""
@@ -178,6 +183,7 @@ class VehicleSim:
         self._work = np.zeros((9, max(S.N_STATES, S.N_EXT)))
         self.touching = 0
         self.touchdowns: list[Touchdown] = []
+        self.diverged = 0  # times the model left its domain and the vehicle was stopped
         # the resting state: the outputs at rest (accelerometer -g), contact established
         self.touching = advance_period(
             self.x.copy(), self._u_eff, self.p, self.e, self.gp, 0.0, 1, self.out_start, self.out, self._work
@@ -205,6 +211,18 @@ class VehicleSim:
         x = self.x
         return body_to_ned(x[S.U], x[S.V], x[S.W], x[S.PHI], x[S.THETA], x[S.PSI])
 
+    def _stop_at(self, x_prev: np.ndarray) -> None:
+        """The model left its domain (tumbling through pitch +-90 deg, where the Euler angles of
+        Eqs 3-4 are singular, or values beyond any flight): the vehicle stops where it was."""
+        self.diverged += 1
+        x = self.x
+        x[:] = x_prev
+        x[S.U : S.R + 1] = 0.0
+        x[S.A_S] = x[S.B_S] = 0.0
+        self.touching = advance_period(
+            x.copy(), self._u_eff, self.p, self.e, self.gp, 0.0, 1, self.out_start, self.out, self._work
+        )
+
     def set_inputs(self, u: np.ndarray, run: bool) -> None:
         """Hold servo inputs ``u`` (4) and the rotor run command from now on."""
         self.u[:] = u
@@ -231,9 +249,12 @@ class VehicleSim:
             u_eff = np.ascontiguousarray(u_eff, dtype=np.float64)
             e = np.ascontiguousarray(e, dtype=np.float64)
         sink = v_ned[2]
+        x_prev = x.copy()
         self.touching = advance_period(
             x, u_eff, self.p, e, self.gp, self.dt, self.substeps, self.out_start, self.out, self._work
         )
+        if not _valid(x):
+            self._stop_at(x_prev)
         self.frame += 1
         for eff in self.effects:
             eff.advance(t, self.dt, x, u_eff)

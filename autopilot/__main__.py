@@ -31,6 +31,10 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         help="where to send telemetry (default 127.0.0.1:14550 + instance; repeatable)",
     )  # fmt: skip
     p.add_argument("--no-gcs", action="store_true", help="no GCS link")
+    p.add_argument(
+        "--gcs-sync", action="store_true",
+        help="for scripts: each heartbeat waits for the GCS heartbeat (commands land at fixed sim times)",
+    )  # fmt: skip
     p.add_argument("--vehicle", metavar="FILE", help="vehicle TOML the controller is derived from")
     p.add_argument("--log", metavar="DIR", help="write flight.csv and events.csv into DIR")
     p.add_argument(
@@ -62,7 +66,7 @@ def run(args: argparse.Namespace) -> int:
         from autopilot.gcs import GcsLink
 
         bind_port = args.gcs_bind + args.instance if args.gcs_bind else 0
-        gcs = GcsLink(ap, bind=("127.0.0.1", bind_port), targets=_targets(args))
+        gcs = GcsLink(ap, bind=("127.0.0.1", bind_port), targets=_targets(args), sync=args.gcs_sync)
     log = FlightLog(args.log) if args.log else None
     link = SimLink(args.host, args.port + args.instance, connect_timeout=args.connect_timeout)
     if args.log_truth:

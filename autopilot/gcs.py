@@ -3,8 +3,8 @@
 Binds to loopback (``127.0.0.1:18570 + instance`` by default, PX4's SITL GCS port), sends to
 ``127.0.0.1:14550`` and to whoever has talked to it. System id 1, component id 1 (the autopilot),
 MAV_TYPE_HELICOPTER, MAV_AUTOPILOT_PX4. Telemetry rates are in simulated time: the link is polled
-once per sensor frame with the simulated time, and never reads the wall clock, so what it sends
-follows the flight at any simulation speed.
+once per sensor frame with the simulated time; what it sends follows the flight at any simulation
+speed (the wall clock bounds only the optional heartbeat synchronisation wait, ``sync``).
 """
 
 from __future__ import annotations
@@ -15,7 +15,9 @@ os.environ["MAVLINK20"] = "1"
 os.environ.setdefault("MAVLINK_DIALECT", "common")
 
 import math
+import select
 import socket
+import time
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
@@ -35,9 +37,12 @@ class GcsLink:
 
     def __init__(
         self, ap: Autopilot, bind: tuple[str, int] = ("127.0.0.1", 18570),
-        targets: tuple[tuple[str, int], ...] = (("127.0.0.1", 14550),),
+        targets: tuple[tuple[str, int], ...] = (("127.0.0.1", 14550),), sync: bool = False,
+        sync_timeout: float = 2.0,
     ) -> None:  # fmt: skip
         self.ap = ap
+        self.sync = sync
+        self.sync_timeout = sync_timeout
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(bind)
         self.sock.setblocking(False)
@@ -129,12 +134,13 @@ class GcsLink:
         self.send(self.mav.command_ack_encode(command, result, 0, 0, 0, 0))
 
     # --- the per-frame poll ------------------------------------------------------------------------
-    def poll(self) -> None:
-        """Read whatever arrived, act on it, send the telemetry now due (simulated time)."""
+    def _receive(self) -> int:
+        """Handle every datagram waiting on the socket; returns the number of GCS heartbeats seen."""
+        beats = 0
         while True:
             try:
                 data, addr = self.sock.recvfrom(65536)
-            except (BlockingIOError, InterruptedError):
+            except (BlockingIOError, InterruptedError, TimeoutError):
                 break
             except OSError:
                 break
@@ -151,16 +157,17 @@ class GcsLink:
                 msgs = []
             for m in msgs:
                 self.received += 1
+                if m.get_type() == "HEARTBEAT" and m.type == mavlink.MAV_TYPE_GCS:
+                    beats += 1
                 try:
                     self._handle(m)
                 except (ValueError, TypeError, OverflowError) as exc:
                     self._statustext(3, f"bad message {m.get_type()}: {exc}"[:50])
+        return beats
+
+    def _flush(self) -> None:
+        """Send what the autopilot has queued: reached items, mission progress, status texts."""
         ap = self.ap
-        t = ap.t
-        for name, period in RATES.items():
-            if t >= self._due[name]:
-                self._due[name] = t + period
-                getattr(self, "_" + name)()
         while ap.reached:
             self.send(self.mav.mission_item_reached_encode(ap.reached.popleft()))
         if ap.mission.current != self._last_current:
@@ -169,8 +176,42 @@ class GcsLink:
         while ap.status:
             sev, text = ap.status.popleft()
             self._statustext(sev, text)
+
+    def poll(self) -> None:
+        """Read whatever arrived, act on it, send the telemetry now due (simulated time).
+
+        With ``sync`` set, every heartbeat this side sends waits (up to ``sync_timeout`` wall seconds)
+        for a ground-station heartbeat, handling whatever the station sends meanwhile: a script's
+        commands then take effect at the same simulated time on every run.
+        """
+        self._receive()
+        ap = self.ap
+        t = ap.t
+        beat = False
+        for name, period in RATES.items():
+            if t >= self._due[name]:
+                self._due[name] = t + period
+                getattr(self, "_" + name)()
+                beat = beat or name == "heartbeat"
+        self._flush()
+        if beat and self.sync:
+            self._wait_for_gcs()
         if self._upload is not None and t - self._upload["t"] > UPLOAD_TIMEOUT:
             self._upload = None
+
+    def _wait_for_gcs(self) -> None:
+        end = time.monotonic() + self.sync_timeout
+        while True:
+            left = end - time.monotonic()
+            if left <= 0:
+                return
+            r, _, _ = select.select([self.sock], [], [], left)
+            if not r:
+                return
+            got = self._receive()
+            self._flush()
+            if got:
+                return
 
     def _statustext(self, severity: int, text: str) -> None:
         self.send(self.mav.statustext_encode(severity, text.encode()[:50], 0, 0))

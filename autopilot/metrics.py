@@ -45,7 +45,7 @@ def leg_metrics(d: np.ndarray) -> list[dict]:
         est = _col(rows, "est_n", "est_e", "est_d")
         ref = _col(rows, "ref_n", "ref_e", "ref_d")
         out = {"seq": int(seq), "length_m": length, "duration_s": float(rows[-1, 0] - rows[0, 0])}
-        if length > 1.0:
+        if length > 5.0:  # track errors of shorter legs (a few metres of GPS offset) mean nothing
             u = (b - a) / length
             r = est - a
             along = r @ u
@@ -70,7 +70,7 @@ def leg_metrics(d: np.ndarray) -> list[dict]:
     return legs
 
 
-def hold_metrics(d: np.ndarray, settle_s: float = 3.0) -> dict:
+def hold_metrics(d: np.ndarray, settle_s: float = 5.0) -> dict:
     """Position holds (Hold mode, mission holds and loiters, after ``settle_s``): RMS of estimate
     minus hold point, and the spread of the truth position about its mean."""
     m = d[:, I["stage"]] == 2

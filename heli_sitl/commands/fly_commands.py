@@ -92,17 +92,21 @@ class _Gcs:
         if self.peer is not None:
             self.sock.sendto(msg.pack(self.mav), self.peer)
 
-    def pump(self, wall: float = 0.05) -> None:
+    def pump(self, wall: float = 0.05, until_beat: bool = False, until=None) -> int:
+        """Handle what arrives for up to ``wall`` seconds, or until a heartbeat (``until_beat``) or
+        until ``until()`` is true; returns the autopilot heartbeats seen."""
         end = time.monotonic() + wall
+        beats = 0
         while True:
             try:
                 data, addr = self.sock.recvfrom(65536)
             except TimeoutError:
-                return
+                return beats
             self.peer = addr
             for m in self.mav.parse_buffer(data) or []:
                 k = m.get_type()
                 if k == "HEARTBEAT":
+                    beats += 1
                     self.armed = bool(m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
                     self.custom_mode = m.custom_mode
                 elif k in ("GLOBAL_POSITION_INT", "ATTITUDE"):
@@ -117,8 +121,19 @@ class _Gcs:
                     self.mission_msgs.append(m)
                 elif k == "MISSION_CURRENT" and getattr(m, "mission_state", 0) == 5:
                     self.mission_complete = True
-            if time.monotonic() > end:
-                return
+            if time.monotonic() > end or (until_beat and beats) or (until is not None and until()):
+                return beats
+
+    def heartbeat(self) -> None:
+        self.send(self.mav.heartbeat_encode(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0))
+
+    def next_beat(self, timeout: float = 10.0) -> bool:
+        """Wait for the autopilot's next heartbeat (it waits for ours: --gcs-sync)."""
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if self.pump(0.05, until_beat=True):
+                return True
+        return False
 
     def command(self, cmd: int, *params: float, timeout: float = 5.0) -> int | None:
         p = [*params, *([0.0] * (7 - len(params)))]
@@ -126,7 +141,7 @@ class _Gcs:
         self.send(self.mav.command_long_encode(1, 1, cmd, 0, *p))
         end = time.monotonic() + timeout
         while time.monotonic() < end:
-            self.pump(0.02)
+            self.pump(0.05, until=lambda: bool(self.acks))
             for a in self.acks:
                 if a.command == cmd:
                     return a.result
@@ -137,7 +152,7 @@ class _Gcs:
         self.send(self.mav.mission_count_encode(1, 1, len(items), 0))
         end = time.monotonic() + timeout
         while time.monotonic() < end:
-            self.pump(0.02)
+            self.pump(0.05, until=lambda: bool(self.mission_msgs))
             while self.mission_msgs:
                 m = self.mission_msgs.pop(0)
                 if m.get_type() == "MISSION_ACK":
@@ -219,12 +234,14 @@ def fly(
         port = _sitl_port(log_dir / "sitl.out", sitl)
         ap_cmd = [
             sys.executable, "-m", "autopilot", "--port", str(port), "--gcs-bind", "0",
-            "--gcs-target", f"127.0.0.1:{gcs.port}", "--log", str(log_dir), "--log-truth",
+            "--gcs-target", f"127.0.0.1:{gcs.port}", "--log", str(log_dir), "--log-truth", "--gcs-sync",
         ]  # fmt: skip
         ap = _start(ap_cmd, log_dir / "autopilot.out")
+        # Every step below happens between an autopilot heartbeat and our answering heartbeat: with
+        # --gcs-sync the autopilot waits for our beat, so each command lands at the same simulated
+        # time on every run and the same seed flies the same flight.
         end = time.monotonic() + 60.0
-        while gcs.peer is None:
-            gcs.pump(0.1)
+        while not gcs.next_beat(1.0):
             if time.monotonic() > end or ap.poll() is not None:
                 res.reason = "no heartbeat from the autopilot"
                 return res
@@ -232,16 +249,21 @@ def fly(
         if not ok:
             res.reason = why
             return res
+        gcs.heartbeat()
         # arm when the pre-arm checks pass (the estimator converges in the first seconds)
         while True:
+            if not gcs.next_beat():
+                res.reason = "the autopilot stopped sending heartbeats"
+                return res
             r = gcs.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
             if r == mavlink.MAV_RESULT_ACCEPTED:
                 break
             if gcs.sim_ms > 60000 or time.monotonic() - t0 > WALL_TIMEOUT_S:
                 res.reason = f"arming refused: {gcs.status[-1] if gcs.status else 'no answer'}"
                 return res
-            gcs.pump(0.05)
+            gcs.heartbeat()
         r = gcs.command(mavlink.MAV_CMD_MISSION_START, 0.0, float(len(items) - 1))
+        gcs.heartbeat()
         if r != mavlink.MAV_RESULT_ACCEPTED:
             res.reason = f"mission start refused ({r})"
             return res
@@ -249,12 +271,16 @@ def fly(
         land_sent = False
         flown = False
         while True:
-            gcs.pump(0.05)
+            if not gcs.next_beat():
+                res.reason = "the autopilot stopped sending heartbeats"
+                return res
             flown = flown or gcs.landed in (2, 3, 4)
             if flown and not gcs.armed:
+                gcs.heartbeat()
                 break
             if gcs.mission_complete and gcs.armed and not land_sent and gcs.landed == 2:
                 land_sent = gcs.command(mavlink.MAV_CMD_NAV_LAND) == mavlink.MAV_RESULT_ACCEPTED
+            gcs.heartbeat()
             if (gcs.sim_ms - t_start) / 1000.0 > max_sim_s:
                 res.reason = f"timeout: not landed and disarmed after {max_sim_s:.0f} s of simulated time"
                 return res
@@ -316,6 +342,7 @@ def run(args) -> int:
             if crash:
                 res.ok, res.reason = False, f"crash: {crash}" + (f"; {res.reason}" if res.reason else "")
         metrics["realtime_factor"] = res.sim_s / res.wall_s if res.wall_s > 0 else math.nan
+        metrics["sitl"] = _sitl_summary(log_dir / "sitl.out")
         if not res.ok:
             _report(metrics, args.json, [])
             raise CliError(f"flight failed: {res.reason}")
@@ -332,6 +359,17 @@ def run(args) -> int:
     finally:
         if tmp is not None:
             tmp.cleanup()
+
+
+def _sitl_summary(path: Path) -> dict:
+    """The SITL's closing summary line (lockstep statistics), empty when it printed none."""
+    try:
+        for line in reversed(path.read_text().splitlines()):
+            if "summary {" in line:
+                return json.loads(line[line.index("{") :])
+    except (OSError, ValueError):
+        pass
+    return {}
 
 
 def _report(metrics: dict, as_json: bool, fails: list[str]) -> None:
@@ -351,5 +389,10 @@ def _report(metrics: dict, as_json: bool, fails: list[str]) -> None:
         print(f"  leg {leg['seq']}: " + " ".join(parts))
     for name, dur in metrics.get("bands", {}).items():
         print(f"  band {name!r}: {dur:.2f} s")
+    sitl = metrics.get("sitl", {})
+    if sitl:
+        steps, resends, stale = sitl.get("lockstep_steps"), sitl.get("resends"), sitl.get("stale_answers")
+        rtf = sitl.get("rtf")
+        print(f"  lockstep: {steps} steps, {resends} re-sends, {stale} stale answers, SITL {rtf}x")
     for f in fails:
         print(f"  FAIL {f}")

@@ -1,0 +1,85 @@
+"""Every mission in missions/ flown through the two real processes (heli-sitl sim, heli-autopilot) at
+--speed max by ``heli-sitl fly``: expectations (bands, events, limits) and the committed baseline."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+MISSIONS = sorted((ROOT / "missions").glob("*.plan"))
+
+
+def _fly(plan: Path, *extra: str) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "heli_sitl", "fly", str(plan), "--json", *extra],
+        capture_output=True, text=True, timeout=600, cwd=ROOT,
+    )  # fmt: skip
+
+
+def test_every_mission_has_scenario_expectations_and_baseline():
+    assert len(MISSIONS) >= 7
+    for plan in MISSIONS:
+        stem = plan.name.removesuffix(".plan")
+        assert (plan.parent / f"{stem}.scenario.toml").is_file(), stem
+        assert (plan.parent / f"{stem}.expect.toml").is_file(), stem
+        assert (plan.parent / "baselines" / f"{stem}.json").is_file(), stem
+
+
+@pytest.mark.parametrize("plan", MISSIONS, ids=lambda p: p.name.removesuffix(".plan"))
+def test_mission_meets_expectations_and_baseline(plan):
+    r = _fly(plan)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-2000:]
+    m = json.loads(r.stdout)
+    assert m["failures"] == []
+    names = [e["name"] for e in m["events"]]
+    # the PX4 sequence: arm, rotor run-up, lift-off only after run-up, landing detected, disarm
+    for a, b in (("armed", "rotor_ready"), ("rotor_ready", "takeoff"), ("takeoff", "touchdown")):
+        assert names.index(a) < names.index(b)
+    assert names[-1] == "disarmed"
+    t = {e["name"]: e["t"] for e in m["events"]}
+    assert t["takeoff"] - t["armed"] >= 6.0  # COM_SPOOLUP_TIME
+    # lockstep: every sensor frame answered once, none re-sent, none answered twice
+    s = m["sitl"]
+    assert s["resends"] == 0
+    assert s["stale_answers"] <= 1  # the last frame may be answered as the processes stop
+    assert s["frames_sent"] - s["lockstep_steps"] - s["freewheel_steps"] <= 2
+
+
+def test_same_seed_same_flight():
+    """Simulated time only, commands at fixed simulated times: two flights are the same flight."""
+    plan = ROOT / "missions" / "takeoff_land.plan"
+    a, b = (json.loads(_fly(plan, "--no-baseline").stdout) for _ in range(2))
+    for k in ("flight_time_s", "touchdown_speed_ms", "est_attitude_rms_deg", "est_position_rms_m"):
+        assert a[k] == b[k], k
+    assert a["events"] == b["events"]
+
+
+def test_a_worse_flight_than_the_baseline_fails(tmp_path):
+    """The regression gate: a baseline better than the autopilot can fly makes ``fly`` exit 1."""
+    src = ROOT / "missions" / "takeoff_land.plan"
+    for suffix in (".plan", ".scenario.toml", ".expect.toml"):
+        shutil.copy(src.with_name("takeoff_land" + suffix), tmp_path / ("takeoff_land" + suffix))
+    base = json.loads((ROOT / "missions" / "baselines" / "takeoff_land.json").read_text())
+    base["metrics"]["touchdown_speed_ms"] = 0.01
+    (tmp_path / "baselines").mkdir()
+    (tmp_path / "baselines" / "takeoff_land.json").write_text(json.dumps(base))
+    r = _fly(tmp_path / "takeoff_land.plan")
+    assert r.returncode == 1
+    m = json.loads(r.stdout)
+    assert any("touchdown_speed_ms" in f and "worse than baseline" in f for f in m["failures"])
+
+
+def test_bad_plan_is_refused_with_one_line(tmp_path):
+    plan = tmp_path / "bad.plan"
+    item = {"type": "SimpleItem", "command": 31000, "frame": 3, "params": [0, 0, 0, 0, 1.3, 103.7, 5]}
+    plan.write_text(json.dumps({"fileType": "Plan", "mission": {"items": [item]}}))
+    r = _fly(plan)
+    assert r.returncode == 2
+    assert r.stderr.count("\n") == 1 and "command 31000 not supported" in r.stderr
+    assert "Traceback" not in r.stderr

@@ -143,10 +143,14 @@ def initial_effect_states(
     q0 = q.copy()
     q0[Lq.Q_TAU_LAMBDA] = 0.0
     if q[Lq.Q_DROOP_ON] > 0.0:
-        for _ in range(4):
+        for _ in range(60):  # fixed point of omega = 1 - (P_mr(omega) - P_0) / K_gov, damped
             aug_derivatives(x, xa, u, p, e0, q0, x_dot, xa_dot, out)
             w = 1.0 - (out[S.O_P_MR] - q[Lq.Q_P_0]) / q[Lq.Q_K_GOV]
-            xa[Lq.XA_OMEGA] = min(max(w, 0.5), 1.2)
+            w_new = min(max(0.5 * (w + xa[Lq.XA_OMEGA]), 0.5), 1.2)
+            if abs(w_new - xa[Lq.XA_OMEGA]) < 1e-10:
+                xa[Lq.XA_OMEGA] = w_new
+                break
+            xa[Lq.XA_OMEGA] = w_new
     aug_derivatives(x, xa, u, p, e0, q0, x_dot, xa_dot, out)
     xa[Lq.XA_VI] = out[S.O_V_I_MR]
     return xa

@@ -196,8 +196,13 @@ class GcsLink:
         self._flush()
         if beat and self.sync:
             self._wait_for_gcs()
-        if self._upload is not None and t - self._upload["t"] > UPLOAD_TIMEOUT:
-            self._upload = None
+        up = self._upload
+        if up is not None:
+            if t - up["t"] > UPLOAD_TIMEOUT:
+                self._upload = None
+            elif t - up["t_req"] > 0.5:  # the request or its item was lost: ask again
+                up["t_req"] = t
+                self.send(self.mav.mission_request_int_encode(*up["src"], len(up["items"]), 0))
 
     def _wait_for_gcs(self) -> None:
         end = time.monotonic() + self.sync_timeout
@@ -286,6 +291,7 @@ class GcsLink:
             "count": m.count,
             "items": [],
             "t": self.ap.t,
+            "t_req": self.ap.t,
             "src": (m.get_srcSystem(), m.get_srcComponent()),
         }
         self.send(self.mav.mission_request_int_encode(*self._upload["src"], 0, 0))
@@ -316,7 +322,7 @@ class GcsLink:
             self.send(self.mav.mission_ack_encode(*up["src"], exc.result, 0))
             return
         up["items"].append(item)
-        up["t"] = self.ap.t
+        up["t"] = up["t_req"] = self.ap.t
         if len(up["items"]) < up["count"]:
             self.send(self.mav.mission_request_int_encode(*up["src"], len(up["items"]), 0))
             return

@@ -70,6 +70,9 @@ class _Gcs:
 
     def __init__(self) -> None:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setsockopt(
+            socket.SOL_SOCKET, socket.SO_RCVBUF, 8 << 20
+        )  # telemetry comes fast at max speed
         self.sock.bind(("127.0.0.1", 0))
         self.sock.settimeout(0.05)
         self.mav = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
@@ -135,16 +138,18 @@ class _Gcs:
                 return True
         return False
 
-    def command(self, cmd: int, *params: float, timeout: float = 5.0) -> int | None:
+    def command(self, cmd: int, *params: float, retries: int = 5) -> int | None:
+        """COMMAND_LONG, re-sent with the confirmation counting up until acknowledged."""
         p = [*params, *([0.0] * (7 - len(params)))]
-        self.acks.clear()
-        self.send(self.mav.command_long_encode(1, 1, cmd, 0, *p))
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            self.pump(0.05, until=lambda: bool(self.acks))
-            for a in self.acks:
-                if a.command == cmd:
-                    return a.result
+        for confirmation in range(retries):
+            self.acks.clear()
+            self.send(self.mav.command_long_encode(1, 1, cmd, confirmation, *p))
+            end = time.monotonic() + 1.0
+            while time.monotonic() < end:
+                self.pump(0.05, until=lambda: bool(self.acks))
+                for a in self.acks:
+                    if a.command == cmd:
+                        return a.result
         return None
 
     def upload(self, items, timeout: float = 10.0) -> tuple[bool, str]:

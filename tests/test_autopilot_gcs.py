@@ -1,0 +1,170 @@
+"""The GCS link of the autopilot process, spoken to over real UDP by a pymavlink client, with the real
+SITL process behind it: heartbeat, commands and their acks, mission upload, telemetry, a flight."""
+
+from __future__ import annotations
+
+import os
+
+os.environ["MAVLINK20"] = "1"
+os.environ.setdefault("MAVLINK_DIALECT", "common")
+
+import math
+import re
+import socket
+import subprocess
+import sys
+import time
+
+import pytest
+from pymavlink.dialects.v20 import common as mavlink
+
+from heli_sitl.model.frames import ned_to_geodetic
+
+HOME = (1.2966, 103.7764, 25.0)
+
+
+class Client:
+    def __init__(self) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 8 << 20)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.settimeout(0.05)
+        self.mav = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+        self.peer = None
+        self.last: dict[str, object] = {}
+        self.seen: list = []
+
+    def pump(self, until, timeout: float = 60.0):
+        """Read messages until ``until(msg)`` is true for one (returned), or fail after ``timeout``."""
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            try:
+                data, self.peer = self.sock.recvfrom(65536)
+            except TimeoutError:
+                continue
+            for m in self.mav.parse_buffer(data) or []:
+                self.last[m.get_type()] = m
+                self.seen.append(m)
+                if until(m):
+                    return m
+        raise AssertionError("timed out waiting for a message")
+
+    def send(self, msg) -> None:
+        self.sock.sendto(msg.pack(self.mav), self.peer)
+
+    def command(self, cmd: int, *p: float) -> int:
+        """COMMAND_LONG with the protocol's retries (confirmation counts up) until its ack."""
+        p = [*p, *([0.0] * (7 - len(p)))]
+        for confirmation in range(10):
+            self.send(self.mav.command_long_encode(1, 1, cmd, confirmation, *p))
+            try:
+                return self.pump(lambda m: m.get_type() == "COMMAND_ACK" and m.command == cmd, 1.0).result
+            except AssertionError:
+                continue
+        raise AssertionError(f"no COMMAND_ACK for {cmd}")
+
+
+@pytest.fixture
+def link(tmp_path):
+    out = tmp_path / "sitl.out"
+    sitl = subprocess.Popen(
+        [sys.executable, "-m", "heli_sitl", "sim", "--port", "0", "--speed", "max", "--no-zenoh", "--quiet",
+         "--seed", "21"],
+        stdout=open(out, "w"), stderr=subprocess.STDOUT,
+    )  # fmt: skip
+    end = time.monotonic() + 60
+    port = None
+    while port is None and time.monotonic() < end:
+        m = re.search(r"listening on [\d.]+:(\d+)", out.read_text())
+        port = int(m.group(1)) if m else None
+        time.sleep(0.02)
+    client = Client()
+    ap = subprocess.Popen(
+        [sys.executable, "-m", "autopilot", "--port", str(port), "--gcs-bind", "0",
+         "--gcs-target", f"127.0.0.1:{client.sock.getsockname()[1]}"],
+        stdout=open(tmp_path / "ap.out", "w"), stderr=subprocess.STDOUT,
+    )  # fmt: skip
+    yield client
+    for p in (ap, sitl):
+        p.terminate()
+        p.wait(timeout=10)
+
+
+def _item(seq, cmd, n=0.0, e=0.0, alt=0.0, params=(0.0, 0.0, 0.0, math.nan), frame=6):
+    lat, lon, _ = ned_to_geodetic(n, e, 0.0, *HOME)
+    return mavlink.MAVLink_mission_item_int_message(
+        1, 1, seq, frame, cmd, 0, 1, *params, round(lat * 1e7), round(lon * 1e7), alt, 0
+    )
+
+
+def _upload(c: Client, items) -> int:
+    """The mission upload protocol; a lost message restarts the upload, as ground stations do."""
+    for _ in range(5):
+        c.send(c.mav.mission_count_encode(1, 1, len(items), 0))
+        try:
+            while True:
+                m = c.pump(lambda m: m.get_type() in ("MISSION_REQUEST_INT", "MISSION_ACK"), 2.0)
+                if m.get_type() == "MISSION_ACK":
+                    return m.type
+                c.send(items[m.seq])
+        except AssertionError:
+            continue
+    raise AssertionError("mission upload failed")
+
+
+def test_gcs_link_commands_mission_and_a_flight(link):
+    c = link
+    hb = c.pump(lambda m: m.get_type() == "HEARTBEAT")
+    assert hb.type == mavlink.MAV_TYPE_HELICOPTER and hb.autopilot == mavlink.MAV_AUTOPILOT_PX4
+    assert hb.get_srcSystem() == 1 and hb.get_srcComponent() == 1
+    assert hb.custom_mode == (4 << 16) | (3 << 24)  # AUTO.LOITER (Hold)
+    assert not hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+    # arming before the estimator has converged: refused, and the reason is said
+    assert c.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0) == mavlink.MAV_RESULT_DENIED
+    txt = c.pump(lambda m: m.get_type() == "STATUSTEXT" and "Arming denied" in m.text, 10.0)
+    assert "estimator" in txt.text
+    # unknown command and unknown mode: unsupported, never silence
+    assert c.command(mavlink.MAV_CMD_DO_SET_ROI_LOCATION, 1.0) == mavlink.MAV_RESULT_UNSUPPORTED
+    assert c.command(mavlink.MAV_CMD_DO_SET_MODE, 1.0, 1.0, 0.0) == mavlink.MAV_RESULT_UNSUPPORTED
+    # mission mode without a mission: denied
+    assert c.command(mavlink.MAV_CMD_DO_SET_MODE, 1.0, 4.0, 4.0) == mavlink.MAV_RESULT_DENIED
+    # a mission with an item it cannot fly is refused with the right result
+    bad = [_item(0, 22, alt=3.0), _item(1, 31000, 5.0, 0.0, 3.0)]
+    assert _upload(c, bad) == mavlink.MAV_MISSION_UNSUPPORTED
+    good = [
+        _item(0, 22, alt=3.0),
+        _item(1, 16, 6.0, 0.0, 3.0, params=(1.0, 1.0, 0.0, math.nan)),
+        _item(2, 21, 6.0, 0.0, 0.0),
+    ]
+    assert _upload(c, good) == mavlink.MAV_MISSION_ACCEPTED
+    # arm once the pre-arm checks pass
+    end = time.monotonic() + 60
+    while c.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0) != mavlink.MAV_RESULT_ACCEPTED:
+        assert time.monotonic() < end
+        time.sleep(0.1)
+    c.pump(lambda m: m.get_type() == "HEARTBEAT" and m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+    assert c.command(mavlink.MAV_CMD_MISSION_START, 0.0, 2.0) == mavlink.MAV_RESULT_ACCEPTED
+    c.pump(lambda m: m.get_type() == "HEARTBEAT" and m.custom_mode == (4 << 16) | (4 << 24))
+    c.pump(
+        lambda m: m.get_type() == "EXTENDED_SYS_STATE" and m.landed_state == mavlink.MAV_LANDED_STATE_IN_AIR
+    )
+    c.pump(lambda m: m.get_type() == "MISSION_ITEM_REACHED" and m.seq == 1, 90.0)
+    pos = c.last["GLOBAL_POSITION_INT"]
+    assert pos.relative_alt == pytest.approx(3000, abs=700)  # mm above home
+    lpos = c.last["LOCAL_POSITION_NED"]
+    assert lpos.z < -2.0
+    att = c.last["ATTITUDE"]
+    assert abs(att.roll) < 0.3 and abs(att.pitch) < 0.3
+    cur = [m for m in c.seen if m.get_type() == "MISSION_CURRENT"]
+    assert cur and max(m.seq for m in cur) >= 1 and cur[-1].total == 3
+    # the landing item: touchdown detected, then disarmed, on the ground
+    c.pump(
+        lambda m: m.get_type() == "HEARTBEAT" and not m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED, 90.0
+    )
+    c.pump(
+        lambda m: (
+            m.get_type() == "EXTENDED_SYS_STATE" and m.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND
+        )
+    )
+    texts = [m.text for m in c.seen if m.get_type() == "STATUSTEXT"]
+    assert "Landing detected" in texts and any(t.startswith("Disarmed") for t in texts)

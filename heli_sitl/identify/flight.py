@@ -347,10 +347,10 @@ def _start(data: list[ResponseData], tau_e0: float) -> list[np.ndarray]:
     starts = []
     peaks = []
     for d in data[:2]:
+        # the resonance inside the coherent fit band (outside it a noise peak can be higher)
         r = d.response
-        ok = r.coherence >= 0.3
-        w = r.omega[ok] if ok.any() else r.omega
-        mag = np.abs(r.H[ok] if ok.any() else r.H)
+        band = (r.omega >= d.fit.omega.min()) & (r.omega <= d.fit.omega.max()) & (r.coherence >= 0.6)
+        w, mag = r.omega[band], np.abs(r.H[band])
         peaks.append(float(w[int(np.argmax(mag))]))
     L0, M0 = peaks[0] ** 2, peaks[1] ** 2
     for a0, b0 in ((2.0, 2.0), (-2.0, -2.0), (2.0, -2.0), (-2.0, 2.0)):
@@ -390,11 +390,14 @@ def identify_hover(
     windows_s: Sequence[float] = DEFAULT_WINDOWS_S,
     delay_s: float = 0.0,
     off_axis: bool = True,
+    off_axis_min: float = 2.0,
 ) -> HoverFit:
     """Identify the Eq 51 parameters from hover sweep recordings (or their MISO responses).
 
     ``delay_s`` is a known, fixed equivalent input delay applied to the model (e.g. half the sample
-    period for sampled-and-held commands); it is not identified.
+    period for sampled-and-held commands); it is not identified. Off-axis responses are fitted from
+    ``off_axis_min`` [rad/s] up: below it the weak off-axis responses are shaped by the translational
+    dynamics and the pilot's loop, which Eq 51 leaves out.
     """
     miso = recordings if isinstance(recordings, fr.MisoResponse) else hover_responses(recordings, windows_s)
     data = []
@@ -403,7 +406,11 @@ def identify_hover(
         if k >= 2 and not off_axis:
             break
         try:
-            d = select_points(f"{name}/{inp}", miso.pair(o, i), coherence_min, n_omega, omega_range)
+            rng = omega_range
+            if k >= 2:
+                lo = max(off_axis_min, omega_range[0]) if omega_range else off_axis_min
+                rng = (lo, omega_range[1] if omega_range else math.inf)
+            d = select_points(f"{name}/{inp}", miso.pair(o, i), coherence_min, n_omega, rng)
         except IdentificationError as exc:
             if k < 2:
                 raise

@@ -34,8 +34,9 @@ class Sweep:
     omega_min: float = 0.3  # rad/s
     omega_max: float = 30.0  # rad/s
     duration_s: float = 90.0
-    amplitude: float = 0.06
+    amplitude: float = 0.08
     start_s: float = 3.0  # trimmed hover before the sweep
+    taper_omega: float = 2.0  # rad/s: below it the amplitude falls in proportion to the frequency
 
     def __post_init__(self) -> None:
         if self.channel not in S.INPUT_NAMES:
@@ -70,6 +71,15 @@ class Pilot:
     k_heading: float = 0.5  # 1/s of yaw-rate command per rad of heading error
     k_climb: float = 0.02  # rad of collective pitch per m/s
     k_height: float = 0.01  # rad of collective pitch per m
+    lag_s: float = 0.2  # first-order lag of the pilot's corrections (a pilot does not act at 24 rad/s)
+
+
+def pilot_lag(previous: np.ndarray, target: np.ndarray, dt: float, lag_s: float) -> np.ndarray:
+    """One step of the pilot's first-order lag from ``previous`` towards ``target`` corrections."""
+    if lag_s <= 0:
+        return target.copy()
+    a = math.exp(-dt / lag_s)
+    return a * previous + (1.0 - a) * target
 
 
 @dataclass(frozen=True)
@@ -105,9 +115,12 @@ def sweep_signal(t: np.ndarray, sw: Sweep) -> np.ndarray:
     phase = sw.omega_min * tc + (sw.omega_max - sw.omega_min) * C2 * (
         T / C1 * (np.exp(C1 * tc / T) - 1.0) - tc
     )
-    # half-second fade in and out so the sweep starts and ends at trim
+    omega = sw.omega_min + C2 * (np.exp(C1 * tc / T) - 1.0) * (sw.omega_max - sw.omega_min)
+    # a pilot sweeps the slow part gently (a long period at full amplitude drifts far from hover),
+    # and fades in and out over half a second so the sweep starts and ends at trim
+    taper = np.minimum(1.0, omega / sw.taper_omega) if sw.taper_omega > 0 else 1.0
     fade = np.clip(np.minimum(tc, T - tc) / 0.5, 0.0, 1.0)
-    return np.where(inside, sw.amplitude * fade * np.sin(phase), 0.0)
+    return np.where(inside, sw.amplitude * taper * fade * np.sin(phase), 0.0)
 
 
 def excitation_table(t: np.ndarray, excitations: list[Sweep | Pedal]) -> tuple[np.ndarray, np.ndarray]:
@@ -211,11 +224,15 @@ def fly(vehicle: Vehicle, plan: FlightPlan, altitude: float = 50.0) -> Recording
     work = np.empty(WORK_SHAPE)
     out = np.empty(S.N_OUT)
     x_next = np.empty(S.N_STATES)
+    corr = np.zeros(S.N_INPUTS)  # the pilot's corrections about the trim inputs
     for k in range(n):
         y = x.copy()
         y[S.P : S.R + 1] += gyro[k]
         y[S.PHI : S.PSI + 1] += att[k]
-        u = np.clip(pilot_command(y, ref, plan.pilot, bool(hold[k])) + U_ex[k], -1.0, 1.0)
+        corr = pilot_lag(
+            corr, pilot_command(y, ref, plan.pilot, bool(hold[k])) - ref.u0, dt, plan.pilot.lag_s
+        )
+        u = np.clip(ref.u0 + corr + U_ex[k], -1.0, 1.0)
         e[S.WIND_N : S.WIND_D + 1] = gusts[k]
         X[k], Y[k], U[k] = x, y, u
         h = dt / sub
@@ -234,7 +251,7 @@ def fly(vehicle: Vehicle, plan: FlightPlan, altitude: float = 50.0) -> Recording
 def sweep_plan(
     channel: str,
     duration_s: float = 90.0,
-    amplitude: float = 0.06,
+    amplitude: float = 0.08,
     seed: int = 1,
     omega_min: float = 0.3,
     omega_max: float = 30.0,

@@ -37,12 +37,16 @@ def sim(request):
     p.kill()
 
 
-def _answer(client: SimClient, n: int, u=(0.0, 0.0, FLAT, 0.0), run=False, armed=True):
-    """Answer n frames; returns the list of (other messages, HIL_SENSOR) of each new frame."""
+def _answer(client: SimClient, n: int, u=(0.0, 0.0, FLAT, 0.0), run=False, armed=True, echo=True):
+    """Answer n frames; returns the list of (other messages, HIL_SENSOR) of each new frame.
+
+    ``echo``: answer with the frame's time (frames still in flight from the freewheel phase are
+    then stale answers), else with 0 (each answer advances).
+    """
     frames = []
     hs = client.last_sensor or client.frame()[1]
     for _ in range(n):
-        client.send_controls(hs.time_usec, u, run, armed)
+        client.send_controls(hs.time_usec if echo else 0, u, run, armed)
         others, hs = client.frame()
         frames.append((others, hs))
     return frames
@@ -85,8 +89,9 @@ def test_time_advances_one_period_per_answer_and_never_without(sim):
     assert hs2.time_usec == hs.time_usec + PERIOD
     c.close()
     s = sim.stop()
-    assert s["stale_answers"] == 1 and s["resends"] >= 2
-    assert s["lockstep_steps"] == 300 + 2
+    # the answers to frames sent while freewheeling are stale too; every answer is one or the other
+    assert s["stale_answers"] >= 1 and s["resends"] >= 2
+    assert s["lockstep_steps"] + s["stale_answers"] == 300 + 3
 
 
 def test_message_set_rates_and_fields_updated(sim):

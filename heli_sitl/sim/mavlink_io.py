@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import BinaryIO
 
 from pymavlink.dialects.v20 import common as mavlink
+from pymavlink.dialects.v20.common import mcrf4xx
 
 # HIL_SENSOR_UPDATED_FLAGS
 ACCEL_BITS = (
@@ -43,6 +44,89 @@ def link(sysid: int, compid: int) -> mavlink.MAVLink:
     m = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
     m.robust_parsing = True
     return m
+
+
+# --- the hot path: framing of the lockstep messages, byte-identical to pymavlink's --------------------
+_crc16 = mcrf4xx  # CRC-16/MCRF4XX, MAVLink's X.25 checksum
+_HDR = struct.Struct("<BBBBBBBHB")
+_CRC = struct.Struct("<H")
+_SENSOR = mavlink.MAVLink_hil_sensor_message
+_ACT = mavlink.MAVLink_hil_actuator_controls_message
+_SENSOR_PAYLOAD = struct.Struct(_SENSOR.unpacker.format)
+_ACT_PAYLOAD = struct.Struct(_ACT.unpacker.format)
+_ACT_TAIL = bytes([MSG_HIL_ACTUATOR_CONTROLS & 0xFF, (MSG_HIL_ACTUATOR_CONTROLS >> 8) & 0xFF, 0])
+
+
+def pack_frame(mav: mavlink.MAVLink, msg_id: int, crc_extra: int, payload: bytes) -> bytes:
+    """One unsigned MAVLink 2 frame (trailing zero bytes of the payload stripped, as pymavlink does).
+
+    Uses and advances ``mav.seq``.
+    """
+    n = len(payload)
+    while n > 1 and payload[n - 1] == 0:
+        n -= 1
+    head = _HDR.pack(0xFD, n, 0, 0, mav.seq, mav.srcSystem, mav.srcComponent, msg_id & 0xFFFF, msg_id >> 16)
+    body = head + payload[:n]
+    mav.seq = (mav.seq + 1) & 0xFF
+    return body + _CRC.pack(_crc16(body[1:] + bytes([crc_extra])))
+
+
+def pack(mav: mavlink.MAVLink, msg: mavlink.MAVLink_message) -> bytes:
+    """A pymavlink message packed with ``mav``, advancing its sequence number."""
+    buf = msg.pack(mav)
+    mav.seq = (mav.seq + 1) & 0xFF
+    return buf
+
+
+def pack_hil_sensor(
+    mav: mavlink.MAVLink, time_usec: int, values: tuple[float, ...], fields: int, sid: int = 0
+) -> bytes:
+    """HIL_SENSOR: ``values`` = xacc..temperature (13 floats, the message's field order)."""
+    return pack_frame(
+        mav, MSG_HIL_SENSOR, _SENSOR.crc_extra, _SENSOR_PAYLOAD.pack(time_usec, *values, fields, sid)
+    )
+
+
+def pack_hil_actuator_controls(
+    mav: mavlink.MAVLink, time_usec: int, controls: list[float], mode: int, flags: int = 0
+) -> bytes:
+    """HIL_ACTUATOR_CONTROLS with 16 controls."""
+    return pack_frame(
+        mav, MSG_HIL_ACTUATOR_CONTROLS, _ACT.crc_extra, _ACT_PAYLOAD.pack(time_usec, flags, *controls, mode)
+    )
+
+
+class ActuatorFrame:
+    """A decoded HIL_ACTUATOR_CONTROLS (the attributes the SITL reads, as pymavlink's message)."""
+
+    __slots__ = ("_buf", "controls", "flags", "mode", "time_usec")
+
+    def __init__(self, buf: bytes, values: tuple) -> None:
+        self._buf = buf
+        self.time_usec = values[0]
+        self.flags = values[1]
+        self.controls = values[2:18]
+        self.mode = values[18]
+
+    def get_msgId(self) -> int:
+        return MSG_HIL_ACTUATOR_CONTROLS
+
+    def get_msgbuf(self) -> bytes:
+        return self._buf
+
+
+def decode_actuator_frame(data: bytes) -> ActuatorFrame | None:
+    """``data`` decoded if it is exactly one valid unsigned MAVLink 2 HIL_ACTUATOR_CONTROLS frame."""
+    n = len(data)
+    if n < 12 or data[0] != 0xFD or data[2] != 0 or n != data[1] + 12 or data[7:10] != _ACT_TAIL:
+        return None
+    if _crc16(data[1:-2] + bytes([_ACT.crc_extra])) != _CRC.unpack_from(data, n - 2)[0]:
+        return None
+    payload = data[10:-2]
+    if len(payload) > _ACT_PAYLOAD.size:
+        return None
+    payload = payload + bytes(_ACT_PAYLOAD.size - len(payload))
+    return ActuatorFrame(data, _ACT_PAYLOAD.unpack(payload))
 
 
 class TlogWriter:
@@ -134,8 +218,7 @@ class SimClient:
         armed: bool = True,
     ) -> bytes:
         c = [float(v) for v in u] + [1.0 if run else 0.0] + [0.0] * 11
-        mode = ARMED if armed else 0
-        return self.mav.hil_actuator_controls_encode(time_usec, c, mode, 0).pack(self.mav)
+        return pack_hil_actuator_controls(self.mav, time_usec, c, ARMED if armed else 0)
 
     def send_controls(
         self,
@@ -148,7 +231,7 @@ class SimClient:
 
     def command_long(self, command: int, *params: float, target: int = 1) -> None:
         p = [float(v) for v in params] + [0.0] * (7 - len(params))
-        self.sock.sendall(self.mav.command_long_encode(target, 0, command, 0, *p).pack(self.mav))
+        self.sock.sendall(pack(self.mav, self.mav.command_long_encode(target, 0, command, 0, *p)))
 
     def close(self) -> None:
         self.sock.close()

@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 import signal
 import socket
+import struct
 import sys
 import time
 from dataclasses import dataclass, field
@@ -101,7 +102,7 @@ class SitlServer:
         )
         self._next_sim_us = 0
         # inputs as received (after clamping), rotor run after the armed gate
-        self.u = np.zeros(S.N_INPUTS)
+        self.u = self.sim.u  # the servo inputs the vehicle holds
         self.run_cmd = False
         self.armed = False
         self.lockstep = False  # becomes True at the first HIL_ACTUATOR_CONTROLS
@@ -131,7 +132,7 @@ class SitlServer:
             origin = self.mav.gps_global_origin_encode(
                 round(lat * 1e7), round(lon * 1e7), round(alt * 1000), 0
             )
-            self.tlog.write(0, origin.pack(self.mav))
+            self.tlog.write(0, mio.pack(self.mav, origin))
         self.zenoh = None
         if options.zenoh:
             from heli_sitl.sim.zenoh_pub import ZenohPublisher
@@ -345,6 +346,11 @@ class SitlServer:
 
     # --- incoming messages -------------------------------------------------------------------------
     def _handle(self, data: bytes) -> None:
+        if self.mav.buf_len() == 0:  # the common case: one whole actuator frame, decoded directly
+            frame = mio.decode_actuator_frame(data)
+            if frame is not None:
+                self._on_actuator(frame)
+                return
         try:
             msgs = self.mav.parse_buffer(data)
         except Exception:  # pymavlink raises on some malformed frames even when robust
@@ -370,7 +376,9 @@ class SitlServer:
         if self.tlog is not None:
             self.tlog.write(self.sim.t_us, msg.get_msgbuf())
         t = msg.time_usec
-        if t != 0 and t == self.last_answered_us:
+        pending = self.sim.t_us
+        if 0 < t < pending and t % self.period_us == 0 and pending - t <= 1_000_000:
+            # the answer to an older frame (one answered already, or sent while freewheeling)
             self.stats["stale_answers"] += 1
             return
         c = msg.controls
@@ -418,7 +426,7 @@ class SitlServer:
                 self.sensors.gps_failed = msg.param2 == mavlink.FAILURE_TYPE_OFF
                 result = mavlink.MAV_RESULT_ACCEPTED
         ack = self.mav.command_ack_encode(cmd, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
-        self._send([ack.pack(self.mav)])
+        self._send([mio.pack(self.mav, ack)])
 
     def _set_interval(self, msg_id: float, interval_us: float) -> int:
         if not (math.isfinite(msg_id) and math.isfinite(interval_us)):
@@ -459,15 +467,16 @@ class SitlServer:
 
     def _advance(self) -> None:
         sim = self.sim
-        sim.set_inputs(self.u, self.run_cmd and self.armed)
-        x_prev = sim.x.copy()
+        sim.run = self.run_cmd and self.armed  # sim.u is self.u: the inputs are held as received
+        recording = self.options.csv is not None and (sim.frame % self.options.csv_every) == 0
+        x_prev = sim.x.copy() if recording else sim.x
         t_prev = sim.t_us
         diverged = sim.diverged
         event = sim.advance()
         if sim.diverged != diverged:
             self.stats["diverged"] += 1
             self._statustext("model out of its domain: vehicle stopped", mavlink.MAV_SEVERITY_CRITICAL)
-        if self.options.csv is not None and (t_prev // self.period_us) % self.options.csv_every == 0:
+        if recording:
             self._csv_rows.append(
                 np.concatenate([[t_prev * 1e-6], self.u, x_prev, sim.out_start[S.O_A_X : S.O_A_Z + 1]])
             )
@@ -483,7 +492,7 @@ class SitlServer:
 
     def _statustext(self, text: str, severity: int) -> None:
         self._say(f"t = {self.sim.t_us * 1e-6:.3f} s: {text}")
-        self._extra.append(self.mav.statustext_encode(severity, text[:50].encode()).pack(self.mav))
+        self._extra.append(mio.pack(self.mav, self.mav.statustext_encode(severity, text[:50].encode())))
 
     # --- the outgoing frame --------------------------------------------------------------------------
     def _frame_now(self) -> None:
@@ -499,9 +508,16 @@ class SitlServer:
         if t_us >= nxt["hb"]:
             nxt["hb"] += 1000000
             bufs.append(
-                mav.heartbeat_encode(
-                    mavlink.MAV_TYPE_HELICOPTER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE
-                ).pack(mav)
+                mio.pack(
+                    mav,
+                    mav.heartbeat_encode(
+                        mavlink.MAV_TYPE_HELICOPTER,
+                        mavlink.MAV_AUTOPILOT_INVALID,
+                        0,
+                        0,
+                        mavlink.MAV_STATE_ACTIVE,
+                    ),
+                )
             )
         if self._gps_us is not None and t_us >= nxt["gps"]:
             nxt["gps"] = (
@@ -511,7 +527,7 @@ class SitlServer:
         if t_us >= nxt["rpm"]:
             nxt["rpm"] += 100000
             rpm = sim.omega * sim.vehicle["Omega_mr"] * (30.0 / math.pi)
-            bufs.append(mav.raw_rpm_encode(0, rpm).pack(mav))
+            bufs.append(mio.pack(mav, mav.raw_rpm_encode(0, rpm)))
         state_link = self._state_us is not None and t_us >= nxt["state"]
         state_log = self.tlog is not None and self._log_truth_us is not None and t_us >= nxt["log"]
         if state_link or state_log:
@@ -538,10 +554,10 @@ class SitlServer:
         m, b = self._mag, self._baro
         values = (imu[0], imu[1], imu[2], imu[3], imu[4], imu[5], m[0], m[1], m[2], b[0], 0.0, b[1], b[2])
         try:
-            self.pending = mav.hil_sensor_encode(t_us, *values, flags, 0).pack(mav)
-        except OverflowError:  # a reading beyond float32 (a vehicle far out of its envelope)
+            self.pending = mio.pack_hil_sensor(mav, t_us, values, flags)
+        except (OverflowError, struct.error):  # a reading beyond float32 (a vehicle far out of its envelope)
             values = tuple(float(np.clip(v, -3e38, 3e38)) for v in values)
-            self.pending = mav.hil_sensor_encode(t_us, *values, flags, 0).pack(mav)
+            self.pending = mio.pack_hil_sensor(mav, t_us, values, flags)
         bufs.append(self.pending)
         self._frame_bufs = bufs
         if self.zenoh is not None:
@@ -582,14 +598,15 @@ class SitlServer:
         gs = math.hypot(vn, ve)
         cog = _i(math.degrees(math.atan2(ve, vn)) % 360.0 * 100.0, 0, 35999) if gs > 0.5 else 65535
         fix_type = 3 if fix.fix else 1
-        return self.mav.hil_gps_encode(
+        msg = self.mav.hil_gps_encode(
             fix.time_usec, fix_type, _i(fix.lat_deg * 1e7, -(2**31), 2**31 - 1),
             _i(fix.lon_deg * 1e7, -(2**31), 2**31 - 1), _i(fix.alt_m * 1000.0, -(2**31), 2**31 - 1),
             _i(fix.eph_m * 100.0, 0, 65535) if fix.fix else 65535,
             _i(fix.epv_m * 100.0, 0, 65535) if fix.fix else 65535,
             _i(gs * 100.0, 0, 65534), _i(vn * 100.0, -32768, 32767), _i(ve * 100.0, -32768, 32767),
             _i(vd * 100.0, -32768, 32767), cog, fix.satellites, 0, 0,
-        ).pack(self.mav)  # fmt: skip
+        )  # fmt: skip
+        return mio.pack(self.mav, msg)
 
     def _state_message(self, t_us: int, v_ned: tuple[float, float, float]) -> bytes:
         x = self.sim.x
@@ -598,14 +615,15 @@ class SitlServer:
         a = self.sim.accel * (1000.0 / 9.80665)
         air = np.asarray(v_ned) - self.sim.e[S.WIND_N : S.WIND_D + 1]
         tas = _i(float(np.linalg.norm(air)) * 100.0, 0, 65535)
-        return self.mav.hil_state_quaternion_encode(
+        msg = self.mav.hil_state_quaternion_encode(
             t_us, [float(c) for c in q], x[S.P], x[S.Q], x[S.R],
             _i(lat * 1e7, -(2**31), 2**31 - 1), _i(lon * 1e7, -(2**31), 2**31 - 1),
             _i(alt * 1000.0, -(2**31), 2**31 - 1),
             _i(v_ned[0] * 100.0, -32768, 32767), _i(v_ned[1] * 100.0, -32768, 32767),
             _i(v_ned[2] * 100.0, -32768, 32767), tas, tas,
             _i(a[0], -32768, 32767), _i(a[1], -32768, 32767), _i(a[2], -32768, 32767),
-        ).pack(self.mav)  # fmt: skip
+        )  # fmt: skip
+        return mio.pack(self.mav, msg)
 
     # --- zenoh -----------------------------------------------------------------------------------------
     def _publish_state(self, t_us: int, v_ned: tuple[float, float, float]) -> None:

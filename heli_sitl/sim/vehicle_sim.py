@@ -82,7 +82,8 @@ def advance_period(
 
     ``out_start`` receives the model outputs at the start (with ``u``), ``out_end`` at the end of
     the period (with ``u`` still held: what the accelerometer reads at the new time). ``work`` is a
-    (9, 15) scratch array. Returns the number of contact points touching at the end.
+    scratch array of at least (8, 15); rows 0-7 are used. Returns the number of contact points
+    touching at the end.
     """
     k1, k2, k3, k4, tmp = work[0], work[1], work[2], work[3], work[4]
     e_work = work[5, : e.shape[0]]
@@ -109,9 +110,61 @@ def advance_period(
     return _deriv_contact(x, u, p, e, gp, e_work, F, k1, out_end)
 
 
+W_X_PREV, W_U_EFF = 8, 9  # rows of the scratch array used by step_vehicle
+WORK_ROWS = 10
+
+
+@kernel
 def _valid(x: np.ndarray) -> bool:
     """A state the model can continue from: finite, bounded, pitch away from the Euler singularity."""
-    return bool(np.all(np.isfinite(x)) and np.max(np.abs(x)) < 1e7 and abs(x[S.THETA]) < 1.56)
+    for i in range(x.shape[0]):
+        if not (abs(x[i]) < 1e7):  # also false for NaN
+            return False
+    return abs(x[S.THETA]) < 1.56
+
+
+@kernel
+def step_vehicle(
+    x: np.ndarray,
+    u: np.ndarray,
+    k_cyclic: float,
+    p: np.ndarray,
+    e: np.ndarray,
+    gp: np.ndarray,
+    dt: float,
+    substeps: int,
+    out_start: np.ndarray,
+    out_end: np.ndarray,
+    work: np.ndarray,
+    v_ned: np.ndarray,
+) -> int:
+    """One sensor period: cyclic authority applied to ``u``, :func:`advance_period`, domain check.
+
+    If the model leaves its domain (tumbling through pitch +-90 deg, where the Euler angles of
+    Eqs 3-4 are singular, or values beyond any flight) the vehicle stops where it was: the state
+    before the period with zero velocities, rates and flapping. Writes the NED velocity at the end
+    into ``v_ned``. Returns the number of touching contact points, plus 1000 if it stopped.
+    """
+    n = x.shape[0]
+    x_prev = work[W_X_PREV]
+    u_eff = work[W_U_EFF, : u.shape[0]]
+    for i in range(n):
+        x_prev[i] = x[i]
+    for i in range(u.shape[0]):
+        u_eff[i] = u[i]
+    u_eff[S.DELTA_LAT] *= k_cyclic
+    u_eff[S.DELTA_LON] *= k_cyclic
+    code = advance_period(x, u_eff, p, e, gp, dt, substeps, out_start, out_end, work)
+    if not _valid(x):
+        for i in range(n):
+            x[i] = x_prev[i]
+        for i in range(S.U, S.R + 1):
+            x[i] = 0.0
+        x[S.A_S] = 0.0
+        x[S.B_S] = 0.0
+        code = 1000 + advance_period(x_prev, u_eff, p, e, gp, 0.0, 1, out_start, out_end, work)
+    v_ned[0], v_ned[1], v_ned[2] = body_to_ned(x[S.U], x[S.V], x[S.W], x[S.PHI], x[S.THETA], x[S.PSI])
+    return code
 
 
 @dataclass
@@ -177,18 +230,18 @@ class VehicleSim:
         self.e = S.ext_neutral()
         self.e[S.OMEGA_RATIO] = 0.0
         self.e[S.WIND_N : S.WIND_D + 1] = self.wind.value
-        self._u_eff = np.zeros(S.N_INPUTS)
         self.out_start = np.zeros(S.N_OUT)  # outputs at the start of the last period (CSV row)
         self.out = np.zeros(S.N_OUT)  # outputs now (accelerometer truth)
-        self._work = np.zeros((9, max(S.N_STATES, S.N_EXT)))
+        self._work = np.zeros((WORK_ROWS, max(S.N_STATES, S.N_EXT)))
         self.touching = 0
         self.touchdowns: list[Touchdown] = []
         self.diverged = 0  # times the model left its domain and the vehicle was stopped
         # the resting state: the outputs at rest (accelerometer -g), contact established
         self.touching = advance_period(
-            self.x.copy(), self._u_eff, self.p, self.e, self.gp, 0.0, 1, self.out_start, self.out, self._work
+            self.x.copy(), self.u, self.p, self.e, self.gp, 0.0, 1, self.out_start, self.out, self._work
         )
         self._was_touching = self.touching > 0
+        self.v_ned_now = np.zeros(3)  # NED velocity of the CG now [m/s]
 
     @property
     def t_us(self) -> int:
@@ -208,20 +261,9 @@ class VehicleSim:
         return self.out[S.O_A_X : S.O_A_Z + 1]
 
     def v_ned(self) -> tuple[float, float, float]:
-        x = self.x
-        return body_to_ned(x[S.U], x[S.V], x[S.W], x[S.PHI], x[S.THETA], x[S.PSI])
-
-    def _stop_at(self, x_prev: np.ndarray) -> None:
-        """The model left its domain (tumbling through pitch +-90 deg, where the Euler angles of
-        Eqs 3-4 are singular, or values beyond any flight): the vehicle stops where it was."""
-        self.diverged += 1
-        x = self.x
-        x[:] = x_prev
-        x[S.U : S.R + 1] = 0.0
-        x[S.A_S] = x[S.B_S] = 0.0
-        self.touching = advance_period(
-            x.copy(), self._u_eff, self.p, self.e, self.gp, 0.0, 1, self.out_start, self.out, self._work
-        )
+        """NED velocity of the CG now [m/s]."""
+        v = self.v_ned_now
+        return float(v[0]), float(v[1]), float(v[2])
 
     def set_inputs(self, u: np.ndarray, run: bool) -> None:
         """Hold servo inputs ``u`` (4) and the rotor run command from now on."""
@@ -233,31 +275,29 @@ class VehicleSim:
         x = self.x
         t = self.t
         self.omega = rotor.spool(self.omega, self.run, self.dt, self.config.rotor)
-        v_ned = np.array(self.v_ned())
-        self.e[S.WIND_N : S.WIND_D + 1] = self.wind.step(-x[S.Z_N] - self.config.skids.height, v_ned)
-        self.e[S.OMEGA_RATIO] = self.omega
-        u_eff = self._u_eff
-        u_eff[:] = self.u
-        k = rotor.cyclic_authority(self.omega)
-        u_eff[S.DELTA_LAT] *= k
-        u_eff[S.DELTA_LON] *= k
         e = self.e
+        if self.wind.dryden is not None:
+            e[S.WIND_N : S.WIND_D + 1] = self.wind.step(-x[S.Z_N] - self.config.skids.height, self.v_ned_now)
+        e[S.OMEGA_RATIO] = self.omega
+        u = self.u
         if self.effects:
             e = e.copy()
+            u = u.copy()
             for eff in self.effects:
-                u_eff, e = eff.apply(t, x, u_eff, e)
-            u_eff = np.ascontiguousarray(u_eff, dtype=np.float64)
+                u, e = eff.apply(t, x, u, e)
+            u = np.ascontiguousarray(u, dtype=np.float64)
             e = np.ascontiguousarray(e, dtype=np.float64)
-        sink = v_ned[2]
-        x_prev = x.copy()
-        self.touching = advance_period(
-            x, u_eff, self.p, e, self.gp, self.dt, self.substeps, self.out_start, self.out, self._work
-        )
-        if not _valid(x):
-            self._stop_at(x_prev)
+        sink = self.v_ned_now[2]
+        code = step_vehicle(
+            x, u, rotor.cyclic_authority(self.omega), self.p, e, self.gp, self.dt, self.substeps,
+            self.out_start, self.out, self._work, self.v_ned_now,
+        )  # fmt: skip
+        self.touching = code % 1000
+        if code >= 1000:
+            self.diverged += 1
         self.frame += 1
         for eff in self.effects:
-            eff.advance(t, self.dt, x, u_eff)
+            eff.advance(t, self.dt, x, self._work[W_U_EFF, : S.N_INPUTS])
         event = None
         touching = self.touching > 0
         if touching and not self._was_touching:

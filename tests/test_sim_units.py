@@ -250,3 +250,56 @@ def test_scenario_file_errors(tmp_path):
     bad.write_text("[home\n")
     with pytest.raises(ScenarioError, match="not valid TOML"):
         load_scenario(bad)
+
+
+# --- MAVLink framing and telemetry logs -----------------------------------------------------------
+
+
+def test_fast_framing_is_byte_identical_to_pymavlink():
+    from heli_sitl.sim import mavlink_io as mio
+
+    a, b = mio.link(1, 51), mio.link(1, 51)
+    rng = np.random.default_rng(9)
+    for k in range(500):
+        v = tuple(float(np.float32(x)) for x in rng.normal(size=13)) if k % 5 else (0.0,) * 13
+        t, f = int(rng.integers(0, 1 << 60)), int(rng.integers(0, 1 << 31))
+        assert mio.pack_hil_sensor(a, t, v, f) == mio.pack(b, b.hil_sensor_encode(t, *v, f, 0))
+        c = [float(np.float32(x)) for x in rng.normal(size=16)] if k % 7 else [0.0] * 16
+        mode = int(rng.integers(0, 256))
+        buf = mio.pack_hil_actuator_controls(a, t, c, mode, 5)
+        assert buf == mio.pack(b, b.hil_actuator_controls_encode(t, c, mode, 5))
+        d = mio.decode_actuator_frame(buf)
+        assert d is not None and (d.time_usec, list(d.controls), d.mode, d.flags) == (t, c, mode, 5)
+        assert mio.decode_actuator_frame(buf[:-1]) is None
+        bad = bytearray(buf)
+        bad[12] ^= 0x10
+        assert mio.decode_actuator_frame(bytes(bad)) is None
+    assert a.seq == b.seq == 1000 % 256
+
+
+def test_read_tlog_estimate_states(tmp_path):
+    from heli_sitl.recording import read_tlog
+    from heli_sitl.sim import mavlink_io as mio
+
+    path = tmp_path / "ap.tlog"
+    mav = mio.link(1, 1)
+    log = mio.TlogWriter(path, 1_700_000_000_000_000)
+    for k in range(50):
+        t = k * 20000
+        c = [0.1 * k / 50, -0.2, float("nan") if k == 10 else 0.3, 2.0, 1.0] + [0.0] * 11
+        log.write(t, mio.pack_hil_actuator_controls(mav, t, c, 128))
+        log.write(
+            t, mio.pack(mav, mav.local_position_ned_encode(t // 1000, 1.0 + k, 2.0, -3.0, 1.0, 0.0, -0.5))
+        )
+        log.write(t, mio.pack(mav, mav.attitude_encode(t // 1000, 0.0, 0.0, math.pi / 2, 0.01, 0.02, 0.03)))
+    log.close()
+    rec = read_tlog(path, "estimate")
+    assert len(rec) == 50 and np.allclose(np.diff(rec.time), 0.02)
+    assert np.allclose(rec.column("x_n"), 1.0 + np.arange(50))
+    # NED velocity (1, 0, -0.5) seen from a vehicle heading east: body v = -1 (to the left)
+    assert np.allclose(rec.column("u"), 0.0, atol=1e-6) and np.allclose(rec.column("v"), -1.0, atol=1e-6)
+    assert np.allclose(rec.column("w"), -0.5, atol=1e-6)
+    assert rec.column("delta_ped")[5] == 1.0  # clamped as the SITL does
+    assert rec.column("delta_col")[10] == pytest.approx(0.3)  # NaN: the last good value holds
+    assert np.all(np.isnan(rec.column("a_s"))) and rec.accel is None
+    assert np.all(rec.extra["rotor_run"] == 1.0) and np.all(rec.extra["armed"] == 1.0)

@@ -276,6 +276,23 @@ def test_same_seed_same_flight_other_seed_other_noise(tmp_path):
     assert a != c
 
 
+def test_speed_factor_paces_simulated_time():
+    p = SimProcess("--speed", "20", "--no-zenoh")
+    try:
+        c = SimClient(port=p.port)
+        _answer(c, 5)
+        t0 = time.perf_counter()
+        frames = _answer(c, 1000)  # 4 s of simulated time at 20x: 0.2 s of wall time
+        wall = time.perf_counter() - t0
+        c.close()
+        s = p.stop()
+    finally:
+        p.kill()
+    assert frames[-1][1].time_usec - frames[0][1].time_usec == 999 * PERIOD
+    assert wall >= 4.0 / 20 - 0.02  # the pacing may catch up at most 20 ms it fell behind
+    assert 0 < s["rtf"] <= 20 * 1.05
+
+
 def test_cli_errors_are_one_line(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text("[sensors.imu]\nrate_hz = -5\n")

@@ -331,6 +331,7 @@ class SitlServer:
                 return
             self._advance()
             self.stats["freewheel_steps"] += 1
+            sock.settimeout(self.options.resend_s)
             self._send(self._frame_bufs)
             self._progress()
 
@@ -400,6 +401,7 @@ class SitlServer:
         self.armed = bool(msg.mode & mio.ARMED)
         if not self.lockstep:
             self.lockstep = True
+            self._pace_wall, self._pace_us = time.perf_counter(), self.sim.t_us
             self._say(f"lockstep from t = {self.sim.t_us * 1e-6:.3f} s")
         self.last_answered_us = self.sim.t_us
         self.stats["lockstep_steps"] += 1
@@ -462,7 +464,7 @@ class SitlServer:
         now = time.perf_counter()
         if due > now:
             time.sleep(due - now)
-        elif now - due > 0.1:  # far behind (a stall): re-anchor instead of racing to catch up
+        elif now - due > 0.02:  # behind (a slow client, a stall): re-anchor instead of racing to catch up
             self._pace_wall, self._pace_us = now, self.sim.t_us
 
     def _advance(self) -> None:

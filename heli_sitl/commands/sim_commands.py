@@ -9,6 +9,7 @@ import re
 import sys
 import threading
 import time
+import tomllib
 from pathlib import Path
 from typing import Any
 
@@ -105,6 +106,12 @@ def cmd_sim(args: argparse.Namespace) -> int:
             raise CliError(f"--cpu {args.cpu}: {exc}") from None
     vehicle = load_vehicle(args.vehicle)
     scenario = load_scenario(args.scenario)
+    if args.vehicle and "effects" in tomllib.loads(Path(args.vehicle).read_text(encoding="utf-8")):
+        print(
+            f"heli-sitl sim: note: {args.vehicle} lists [[effects]]; the SITL flies the paper's model "
+            "without them (VehicleSim takes effect objects; see docs/sim.md)",
+            file=sys.stderr,
+        )
     seed = args.seed if args.seed is not None else (scenario.seed if scenario.seed is not None else 1)
     vid = args.vehicle_id or re.sub(r"[^a-z0-9_-]", "_", str(vehicle.name).lower()) or "helion"
     if args.vehicle_id is None and args.instance:

@@ -321,8 +321,8 @@ class EstimatorConfig:
     accel_noise: float = 0.15  # m/s^2 per sample
     gyro_bias_walk: float = 2e-4  # rad/s/sqrt(s)
     accel_bias_walk: float = 2e-3  # m/s^2/sqrt(s)
-    pos_walk: float = 0.15  # m/sqrt(s): the GPS fix wanders (Gauss-Markov, metres over a minute)
-    gps_pos_h: float = 0.5  # m
+    pos_walk: float = 0.1  # m/sqrt(s): the GPS fix wanders (Gauss-Markov, metres over a minute)
+    gps_pos_h: float = 1.0  # m
     gps_pos_v: float = 0.8  # m
     gps_vel: float = 0.1  # m/s
     gps_latency: float = 0.1  # s, used when the GPS message carries no time of validity

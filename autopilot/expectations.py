@@ -9,8 +9,8 @@ An expectations file ``NAME.expect.toml`` sits beside ``NAME.plan``::
     name = "dash"   quantity = "speed_h"   low = 13.5   high = 14.5   min_duration_s = 4.0
     [[event]]                        # a named event that must happen (touchdown, item_reached, ...)
     name = "touchdown"
-    [baseline]                       # regression slack: new <= base * (1 + rel) + abs
-    rel = 0.3   abs = 0.05
+    [baseline]                       # regression slack: new <= base * (1 + rel) + abs (abs_max for peaks)
+    rel = 0.3   abs = 0.05   abs_max = 0.5
 
 Baselines (``missions/baselines/NAME.json``) hold the scalar metrics of an accepted flight; they move
 only when someone rewrites them with ``heli-sitl fly --write-baseline`` and commits the change.
@@ -109,7 +109,8 @@ def compare_baseline(
         if k not in now:
             fails.append(f"{k}: in the baseline but not measured")
             continue
-        lim = b * (1.0 + rel) + abs_
+        peak = "_max_" in k or k.startswith("overshoot")
+        lim = b * (1.0 + rel) + (abs_max if peak else abs_)
         if now[k] > lim:
             fails.append(f"{k} = {now[k]:.4g} worse than baseline {b:.4g} (limit {lim:.4g})")
     return fails

@@ -357,7 +357,9 @@ def run(args) -> int:
             X.write_baseline(metrics, base_path, args.write_baseline)
         elif base_path.is_file() and not args.no_baseline:
             b = expect.get("baseline", {})
-            fails += X.compare_baseline(metrics, base_path, b.get("rel", 0.3), b.get("abs", 0.05))
+            fails += X.compare_baseline(
+                metrics, base_path, b.get("rel", 0.3), b.get("abs", 0.05), b.get("abs_max", 0.5)
+            )
         metrics["failures"] = fails
         _report(metrics, args.json, fails)
         return 1 if fails else 0

@@ -95,9 +95,14 @@ def scalar_metrics(metrics: dict) -> dict[str, float]:
 
 
 def compare_baseline(
-    metrics: dict, baseline_path: str | Path, rel: float = 0.3, abs_: float = 0.05
+    metrics: dict, baseline_path: str | Path, rel: float = 0.3, abs_: float = 0.05, abs_max: float = 0.5
 ) -> list[str]:
-    """Regressions against a committed baseline: a metric worse than base * (1 + rel) + abs."""
+    """Regressions against a committed baseline: a metric worse than base * (1 + rel) + abs.
+
+    Peak metrics (``*_max_*``, ``overshoot*``) get the larger slack ``abs_max``: one gust or one GPS
+    jump moves a peak more than an RMS, and a flight whose SITL free-wheeled a frame before lockstep
+    (its summary's freewheel_steps) sees other noise samples.
+    """
     p = Path(baseline_path)
     try:
         base = json.loads(p.read_text())["metrics"]

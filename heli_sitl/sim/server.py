@@ -681,29 +681,31 @@ def state_json(
 ) -> dict[str, Any]:
     """The JSON of ``heli_sitl/<id>/state`` from a snapshot (built off the lockstep path)."""
     t_us, x, u, omega, wind, on_ground, accel, v_ned, run, armed = snap
-    lat, lon, alt = ned_to_geodetic(x[S.X_N], x[S.Y_N], x[S.Z_N], *home)
-    q = euler_to_quat(x[S.PHI], x[S.THETA], x[S.PSI])
+    xs = x.tolist()
+    lat, lon, alt = ned_to_geodetic(xs[S.X_N], xs[S.Y_N], xs[S.Z_N], *home)
+    q = euler_to_quat(xs[S.PHI], xs[S.THETA], xs[S.PSI]).tolist()
+    ui = u.tolist()
     return {
         "time_usec": int(t_us),
         "t": t_us * 1e-6,
-        "ned": [float(x[S.X_N]), float(x[S.Y_N]), float(x[S.Z_N])],
+        "ned": xs[S.X_N : S.Z_N + 1],
         "lat": lat,
         "lon": lon,
         "alt": alt,
-        "height": float(-x[S.Z_N]),
-        "vel_body": [float(x[S.U]), float(x[S.V]), float(x[S.W])],
-        "vel_ned": [float(v) for v in v_ned],
-        "quat": [float(c) for c in q],
-        "euler": [float(x[S.PHI]), float(x[S.THETA]), float(x[S.PSI])],
-        "rates": [float(x[S.P]), float(x[S.Q]), float(x[S.R])],
-        "flapping": [float(x[S.A_S]), float(x[S.B_S])],
-        "inputs": dict(zip(S.INPUT_NAMES, (float(v) for v in u), strict=True)),
+        "height": -xs[S.Z_N],
+        "vel_body": xs[S.U : S.W + 1],
+        "vel_ned": list(v_ned),
+        "quat": q,
+        "euler": xs[S.PHI : S.PSI + 1],
+        "rates": xs[S.P : S.R + 1],
+        "flapping": xs[S.A_S : S.B_S + 1],
+        "inputs": dict(zip(S.INPUT_NAMES, ui, strict=True)),
         "rotor_run": bool(run),
         "armed": bool(armed),
         "omega_ratio": float(omega),
         "omega_mr": float(omega) * omega_nominal,
-        "wind_ned": [float(v) for v in wind],
-        "accel": [float(v) for v in accel],
+        "wind_ned": wind.tolist(),
+        "accel": accel.tolist(),
         "on_ground": bool(on_ground),
     }
 

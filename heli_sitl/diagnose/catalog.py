@@ -77,7 +77,7 @@ def effect_candidate(name: str, only: tuple[str, ...] | None = None) -> Candidat
     return Candidate(name, "effect", free, name)
 
 
-def parameter_candidate(vehicle, name: str) -> Candidate:  # noqa: ANN001
+def parameter_candidate(vehicle, name: str) -> Candidate:
     entry = vehicle.entries[name]
     lo, hi = entry.limits
     value = entry.value
@@ -87,7 +87,7 @@ def parameter_candidate(vehicle, name: str) -> Candidate:  # noqa: ANN001
     )
 
 
-def all_candidates(vehicle) -> list[Candidate]:  # noqa: ANN001
+def all_candidates(vehicle) -> list[Candidate]:
     """Every effect of the catalog, then every vehicle parameter with fitting limits."""
     out = [effect_candidate(n) for n in CATALOG]
     out += [parameter_candidate(vehicle, n) for n, e in vehicle.entries.items() if e.limits is not None]

@@ -35,10 +35,11 @@ AXES: dict[str, tuple[str, ...]] = {
     "longitudinal": ("u", "a_x"),
     "lateral": ("v", "a_y"),
     "heave": ("w", "a_z"),
-    "roll": ("p", "phi", "b_s"),
-    "pitch": ("q", "theta", "a_s"),
+    "roll": ("b_s", "p", "phi"),
+    "pitch": ("a_s", "q", "theta"),
     "yaw": ("r", "psi"),
 }
+NUISANCE_BLOCK_S = 8.0  # the unrecorded yaw-gyro integrator gets one offset per block of this length
 INPUT_OF_AXIS = {"roll": 0, "pitch": 1, "heave": 2, "yaw": 3, "longitudinal": 1, "lateral": 0}
 
 
@@ -84,15 +85,16 @@ class Prepared:
 
 
 def _sg_len(dt: float, smooth_s: float) -> int:
-    n = max(5, int(round(smooth_s / dt)))
+    n = max(5, round(smooth_s / dt))
     return n + 1 if n % 2 == 0 else n
 
 
 def smooth(Y: np.ndarray, sg_len: int) -> np.ndarray:
-    return savgol_filter(Y, sg_len, 2, axis=0, mode="interp")
+    # the windows keep clear of the ends, so the cheap edge rule is good enough
+    return savgol_filter(Y, sg_len, 2, axis=0, mode="nearest")
 
 
-def prepare(rec: Recording, window_s: float = 2.0, smooth_s: float = 0.2) -> Prepared:
+def prepare(rec: Recording, window_s: float = 1.0, smooth_s: float = 0.2) -> Prepared:
     """Cut ``rec`` into alternating training / held-out windows and measure its rates."""
     t = rec.time
     dt = rec.sample_period
@@ -105,7 +107,7 @@ def prepare(rec: Recording, window_s: float = 2.0, smooth_s: float = 0.2) -> Pre
     Yd = smooth(np.gradient(np.column_stack(cols), t, axis=0), sg)
     Y = np.hstack([Yd, smooth(rec.accel, sg)]) if rec.accel is not None else Yd
     n = len(t)
-    wn = max(int(round(window_s / dt)), 2 * sg)
+    wn = max(round(window_s / dt), 2 * sg)
     edges = list(range(sg, n - sg, wn))  # drop filter edges at both ends
     windows = [(a, min(a + wn, n - sg)) for a in edges if min(a + wn, n - sg) - a >= wn // 2]
     train = np.array([k % 2 == 0 for k in range(len(windows))])
@@ -141,6 +143,20 @@ class Evaluator:
         self.e0 = S.ext_neutral()
         self._state_idx = [S.STATE_NAMES.index(c) for c in STATE_CHANNELS]
         self.window_id = prep.window_ids()
+        # blocks of whole windows, at least NUISANCE_BLOCK_S long, each with its own integrator offset
+        self.blocks: list[tuple[int, int]] = []
+        start = prep.windows[0][0] if prep.windows else 0
+        for k, (_i0, i1) in enumerate(prep.windows):
+            last = k == len(prep.windows) - 1
+            if prep.t[i1 - 1] - prep.t[start] >= NUISANCE_BLOCK_S or last:
+                self.blocks.append((start, i1))
+                start = i1 if not last else start
+        if (
+            len(self.blocks) > 1
+            and prep.t[self.blocks[-1][1] - 1] - prep.t[self.blocks[-1][0]] < 0.5 * NUISANCE_BLOCK_S
+        ):
+            a, _ = self.blocks[-2]
+            self.blocks[-2:] = [(a, self.blocks[-1][1])]
         # sensitivity of the channels to the unrecorded yaw-gyro integrator (a nuisance per window)
         vec = base.vectors()
         m0 = self.model_channels(base.vehicle.p, vec, 0.0)
@@ -155,27 +171,31 @@ class Evaluator:
     def model_channels(self, p: np.ndarray, vec: Vectors, int0: float = 0.0) -> np.ndarray:
         prep = self.prep
         # the commands are held over each sample period, so the centred rate at t_k sees, on average,
-        # the command of t_k - dt/2: half a sample of delay belongs to the sampling, not to the vehicle
-        U = delayed_inputs(prep.t, prep.U, vec.delay + 0.5 * prep.dt)
+        # the command of t_k - dt/2 where it acts directly: half a sample of delay belongs to the
+        # sampling, not to the vehicle (the servo states are driven by the held commands themselves)
+        U = delayed_inputs(prep.t, prep.U, vec.delay)
+        Uh = delayed_inputs(prep.t, prep.U, vec.delay + 0.5 * prep.dt)
         X = prep.X.copy()
         X[:, S.P : S.R + 1] -= vec.bias[Lq.B_P : Lq.B_R + 1]
-        XD, OUT, _ = along_recording(X, U, prep.t, p, self.e0, vec.q, int0)
+        XD, OUT, _, _ = along_recording(X, U, Uh, prep.t, p, self.e0, vec.q, int0)
         cols = [XD[:, i] for i in self._state_idx]
         if prep.accel is not None:
             for i in range(3):
                 cols.append(OUT[:, S.O_A_X + i] + vec.bias[Lq.B_AX + i])
-        return smooth(np.column_stack(cols), prep.sg_len)
+        M = np.column_stack(cols)
+        if not np.all(np.isfinite(M)):  # a parameter far outside the envelope: a large, finite misfit
+            M = np.nan_to_num(M, nan=1e6, posinf=1e6, neginf=-1e6)
+        return smooth(M, prep.sg_len)
 
     def residuals(self, p: np.ndarray, vec: Vectors) -> np.ndarray:
         """Weighted residuals (n, C) (measured minus model, over the channel scales)."""
         res = (self.prep.Y - self.model_channels(p, vec)) / self.sigma
         sens = self.int_sens / self.sigma
-        for k, (i0, i1) in enumerate(self.prep.windows):
+        for i0, i1 in self.blocks:
             s = sens[i0:i1]
             den = float(np.sum(s * s))
             if den > 0:
                 res[i0:i1] -= (float(np.sum(res[i0:i1] * s)) / den) * s
-            del k
         return res
 
     def window_sse(self, res: np.ndarray, channels: np.ndarray | None = None) -> np.ndarray:

@@ -34,17 +34,29 @@ class FlightPlan:
     turbulence_m_s: float = 0.3  # rms gust per axis
     gust_time_s: float = 1.0
     speed_m_s: float = 4.0  # amplitude of the horizontal velocity reference
-    low_height_m: float = 0.6  # lowest CG height of the path
-    high_height_m: float = 4.5
+    low_height_m: float = 0.7  # lowest CG height of the path
+    high_height_m: float = 3.0
     noise: bool = True
 
 
 # measurement noise (1 sigma) of the recorded states and the accelerometer
 NOISE = {
-    "x_n": 0.02, "y_n": 0.02, "z_n": 0.02, "u": 0.03, "v": 0.03, "w": 0.03,
-    "p": 0.005, "q": 0.005, "r": 0.005, "phi": 0.002, "theta": 0.002, "psi": 0.003,
-    "a_s": 0.0005, "b_s": 0.0005, "delta_ped_int": 0.0,
-}  # fmt: skip
+    "x_n": 0.02,
+    "y_n": 0.02,
+    "z_n": 0.02,
+    "u": 0.03,
+    "v": 0.03,
+    "w": 0.03,
+    "p": 0.005,
+    "q": 0.005,
+    "r": 0.005,
+    "phi": 0.002,
+    "theta": 0.002,
+    "psi": 0.003,
+    "a_s": 0.0005,
+    "b_s": 0.0005,
+    "delta_ped_int": 0.0,
+}
 ACCEL_NOISE = 0.05
 
 
@@ -53,9 +65,22 @@ def lqr_gain(vehicle: Vehicle) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     tr = trim(vehicle)
     lin = linearize(tr, vehicle.p)
     w = {
-        "x_n": 0.3, "y_n": 0.3, "z_n": 1.0, "u": 0.5, "v": 0.5, "w": 0.5, "p": 0.3, "q": 0.3, "r": 0.3,
-        "phi": 3.0, "theta": 3.0, "psi": 1.0, "a_s": 0.1, "b_s": 0.1, "delta_ped_int": 0.01,
-    }  # fmt: skip
+        "x_n": 0.5,
+        "y_n": 0.5,
+        "z_n": 8.0,
+        "u": 0.5,
+        "v": 0.5,
+        "w": 1.0,
+        "p": 0.3,
+        "q": 0.3,
+        "r": 0.3,
+        "phi": 3.0,
+        "theta": 3.0,
+        "psi": 1.0,
+        "a_s": 0.1,
+        "b_s": 0.1,
+        "delta_ped_int": 0.01,
+    }
     Q = np.diag([w[n] for n in S.STATE_NAMES])
     R = np.diag([20.0, 20.0, 20.0, 20.0])
     X = solve_continuous_are(lin.A, lin.B, Q, R)
@@ -77,11 +102,11 @@ def _reference(t: float, plan: FlightPlan) -> tuple[np.ndarray, np.ndarray, floa
     w1, w2 = 2 * np.pi / 15.0, 2 * np.pi / 11.0
     pos = np.array([Vs / w1 * (1 - np.cos(w1 * t)), 0.75 * Vs / w2 * (1 - np.cos(w2 * t)), 0.0])
     vel = np.array([Vs * np.sin(w1 * t), 0.75 * Vs * np.sin(w2 * t), 0.0])
-    hm = 0.5 * (plan.low_height_m + plan.high_height_m)
-    ha = 0.5 * (plan.high_height_m - plan.low_height_m)
+    # height low + (high - low) s^2 with s = (1 - cos w3 t) / 2: long stretches near the ground
     w3 = 2 * np.pi / 20.0
-    pos[2] = -(hm + ha * np.cos(w3 * t))
-    vel[2] = ha * w3 * np.sin(w3 * t)
+    s = 0.5 * (1.0 - np.cos(w3 * t))
+    pos[2] = -(plan.low_height_m + (plan.high_height_m - plan.low_height_m) * s * s)
+    vel[2] = -(plan.high_height_m - plan.low_height_m) * 2.0 * s * 0.5 * w3 * np.sin(w3 * t)
     psi = 0.6 * np.sin(2 * np.pi * t / 17.0)
     return pos, vel, psi
 
@@ -90,7 +115,7 @@ def fly(vehicle: Vehicle, effects: EffectSet, plan: FlightPlan = FlightPlan(), s
     """Fly ``plan`` closed loop with ``effects`` switched on; the recording of what the sensors saw."""
     rng = np.random.default_rng(seed)
     K, x_trim, u_trim = lqr_gain(vehicle)
-    n = int(round(plan.duration_s / plan.dt))
+    n = round(plan.duration_s / plan.dt)
     t = np.arange(n) * plan.dt
     exc = np.column_stack([_multisine(rng, t, a) for a in plan.excitation])
     rt = effects.runtime(vehicle, plan.dt, plan.substeps)

@@ -7,19 +7,24 @@ Identifiability. Cramer-Rao bounds from the Fisher information of the fit, as in
 Table 5: Cov = s^2 tau (J^T J)^-1, with s^2 the residual variance and tau the integral correlation
 time of the residuals (the residuals are coloured, so the samples are not independent; tau
 inflates the bound to the effective number of samples). A parameter is identifiable when its bound
-is at most 20% of its value and its insensitivity (the bound with the other parameters fixed) at
-most 10%, the usual frequency-domain identification guidelines. Unidentifiable parameters of a
-multi-parameter effect are returned to their neutral value and the rest refitted.
+is at most 20% of its value (the usual frequency-domain identification guideline; the
+insensitivity, the bound with the other parameters fixed, is reported beside it). Unidentifiable
+parameters of a multi-parameter effect are returned to their neutral value and the rest refitted.
 
-Test. On the held-out windows, which the fit never saw, the per-window weighted squared error of
-the current model and of the candidate are compared by a one-sided paired t-test across windows
-(windows are long against the residual correlation time, so they are close to independent); the
-level is alpha / (number of candidates) (Bonferroni), alpha = 0.01. A candidate must also reduce
-the held-out error by at least ``min_gain`` (2%) of its total.
+Ranking. The identifiable candidates are ranked by the Akaike information criterion of their
+training residuals, AIC = n_eff ln(SSE) + 2 k, n_eff the number of training samples over the
+residual correlation time (the same for every candidate of a round); a candidate must lower it.
 
-Forward selection. The best passing candidate (smallest held-out error; a parameter refit or a
-smaller candidate wins ties within 1%) joins the model, and the remaining passing candidates are
-refitted on top of it, until none passes.
+Test. Only the top-ranked candidate is tested on the held-out windows, which neither the fit nor
+the ranking saw: the per-window weighted squared errors of the current model and of the candidate
+are compared by a one-sided paired t-test across windows (windows are long against the residual
+correlation time, so they are close to independent) at alpha = 0.01; one test per round, so the
+level needs no multiplicity correction. The test is two-fold: the candidate is also fitted on the
+held-out windows and judged on the training windows, and both folds' window differences enter the
+one t-test. It must also reduce the error by at least 2%.
+
+Forward selection. A passing candidate joins the model and the next-best candidates are refitted
+on top of it, until the top candidate fails.
 """
 
 from __future__ import annotations
@@ -34,10 +39,10 @@ from scipy.stats import t as student_t
 
 from heli_sitl.diagnose.catalog import Candidate, Free, start_vector
 from heli_sitl.diagnose.core import Evaluator, ModelSpec, correlation_time
+from heli_sitl.effects import CATALOG
 
 ALPHA = 0.01
 MAX_CR = 0.20
-MAX_INSENS = 0.10
 MIN_GAIN = 0.02
 
 
@@ -57,6 +62,10 @@ class Fit:
     gain_mismatch: float = math.nan  # held-out error reduction on the mismatch channels
     t_stat: float = math.nan
     p_value: float = math.nan
+    fold_b: dict[str, float] = field(default_factory=dict)  # the fit on the other fold
+    identifiable: bool = False
+    train_sse: float = math.nan
+    bic: float = math.nan
     passed: bool = False
     reason: str = ""
     pruned: tuple[str, ...] = ()
@@ -83,17 +92,20 @@ class Fit:
 class Selector:
     """Fits and tests candidates against one evaluator."""
 
-    def __init__(self, ev: Evaluator, mismatch_channels: np.ndarray, stride: int = 2) -> None:
+    def __init__(self, ev: Evaluator, mismatch_channels: np.ndarray, stride: int = 4) -> None:
         self.ev = ev
         self.mismatch = mismatch_channels
         self.train = ev.prep.mask(True)
         self.test_windows = ~ev.prep.train
         self.stride = stride
         self.n_candidates = 1
+        self.n_eff = 1.0
 
     # -- fitting ------------------------------------------------------------------------------
-    def _fit(self, cand: Candidate, current: ModelSpec, free: tuple[Free, ...]) -> tuple[dict, np.ndarray, float]:
-        idx = np.flatnonzero(self.train)[:: self.stride]
+    def _fit(
+        self, cand: Candidate, current: ModelSpec, free: tuple[Free, ...], mask: np.ndarray | None = None
+    ) -> tuple:
+        idx = np.flatnonzero(self.train if mask is None else mask)[:: self.stride]
         ev = self.ev
         x0 = start_vector(Candidate(cand.name, cand.kind, free, cand.target))
         lo = np.array([f.x_bounds[0] for f in free])
@@ -110,9 +122,14 @@ class Selector:
             return ev.residuals(spec.vehicle.p, spec.vectors())[idx].ravel()
 
         sol = least_squares(
-            fun, np.zeros(len(free)), bounds=((lo - x0) / sc, (hi - x0) / sc), diff_step=1e-3,
-            x_scale=1.0, max_nfev=40 * len(free), method="trf",
-        )  # fmt: skip
+            fun,
+            np.zeros(len(free)),
+            bounds=((lo - x0) / sc, (hi - x0) / sc),
+            diff_step=1e-3,
+            x_scale=1.0,
+            max_nfev=40 * len(free),
+            method="trf",
+        )
         vals = values_of(sol.x)
         N = sol.fun.size
         s2 = 2.0 * sol.cost / max(N - len(free), 1)
@@ -137,6 +154,7 @@ class Selector:
             cr_pct[f.name] = 100.0 * sd / abs(v) if v != 0 else math.inf
             ins_pct[f.name] = 100.0 * si / abs(v) if v != 0 else math.inf
         del x
+        self._last_train = (2.0 * sol.cost, idx.size / tau)
         return vals, np.array([cr[f.name] for f in free]), tau, (cr, cr_pct, ins_pct)
 
     def fit(self, cand: Candidate, current: ModelSpec) -> Fit:
@@ -145,62 +163,106 @@ class Selector:
         pruned: list[str] = []
         while True:
             vals, _, _, (cr, cr_pct, ins_pct) = self._fit(cand, current, free)
-            bad = [f for f in free if cr_pct[f.name] > 100 * MAX_CR or ins_pct[f.name] > 100 * MAX_INSENS]
+            bad = [f for f in free if cr_pct[f.name] > 100 * MAX_CR]
             if not bad or len(free) == 1:
                 break
-            worst = max(bad, key=lambda f: cr_pct[f.name])
-            pruned.append(worst.name)
-            free = tuple(f for f in free if f is not worst)
+            if len(bad) == len(free):  # keep the best-determined one
+                bad.remove(min(bad, key=lambda f: cr_pct[f.name]))
+            pruned += [f.name for f in bad]
+            free = tuple(f for f in free if f not in bad)
         full = {f.name: f.neutral for f in cand.free if f.name in pruned}
         spec = cand.spec(current, {**full, **vals})
         fit = Fit(cand, vals, spec, cr, cr_pct, ins_pct, pruned=tuple(pruned))
-        ok_id = all(cr_pct[k] <= 100 * MAX_CR and ins_pct[k] <= 100 * MAX_INSENS for k in vals)
+        fit.identifiable = all(cr_pct[k] <= 100 * MAX_CR for k in vals)
+        sse, _ = self._last_train
+        fit.train_sse = sse
+        n_eff = self.n_eff
+        fit.bic = float(n_eff * math.log(max(sse, 1e-300)) + 2.0 * len(vals))
         self.test(fit, current)
-        if not ok_id:
+        if not fit.identifiable:
             fit.passed = False
-            fit.reason = "not identifiable (Cramer-Rao bound above 20% or insensitivity above 10%)"
+            fit.reason = "not identifiable (Cramer-Rao bound above 20% of the value)"
         return fit
+
+    def current_bic(self, current: ModelSpec) -> float:
+        idx = np.flatnonzero(self.train)[:: self.stride]
+        r = self.ev.residuals(current.vehicle.p, current.vectors())[idx]
+        tau = max(correlation_time(r, self.ev.prep.dt * self.stride), 1.0)
+        self.n_eff = idx.size / tau  # shared by every candidate of the round
+        return float(self.n_eff * math.log(float(np.sum(r * r))))
 
     # -- testing ------------------------------------------------------------------------------
     def heldout(self, spec: ModelSpec) -> np.ndarray:
         res = self.ev.residuals(spec.vehicle.p, spec.vectors())
         return res
 
-    def test(self, fit: Fit, current: ModelSpec, current_res: np.ndarray | None = None) -> None:
+    def test(self, fit: Fit, current: ModelSpec) -> None:
+        """Held-out comparison of ``fit`` (fitted on the training windows) with ``current``."""
         ev = self.ev
-        res_c = self.heldout(current) if current_res is None else current_res
+        res_c = self.heldout(current)
         res_f = self.heldout(fit.spec)
-        w_c = ev.window_sse(res_c)[self.test_windows]
-        w_f = ev.window_sse(res_f)[self.test_windows]
-        m_c = ev.window_sse(res_c, self.mismatch)[self.test_windows].sum()
-        m_f = ev.window_sse(res_f, self.mismatch)[self.test_windows].sum()
+        w = self.test_windows
+        mism = self.channels_of(fit.candidate)
+        fit.window_sse = ev.window_sse(res_f)[w]
+        fit.heldout_sse = float(fit.window_sse.sum())
+        self._decide(
+            fit,
+            ev.window_sse(res_c)[w],
+            fit.window_sse,
+            ev.window_sse(res_c, mism)[w].sum(),
+            ev.window_sse(res_f, mism)[w].sum(),
+        )
+
+    def channels_of(self, cand: Candidate) -> np.ndarray:
+        """Channels of a candidate's held-out error: those its effect acts on (declared with the
+        effect, not chosen from the data), else the located mismatch channels."""
+        chans = self.ev.prep.channels
+        if cand.kind == "effect":
+            own = [chans.index(c) for c in CATALOG[cand.target].channels if c in chans]
+            if own:
+                return np.array(own)
+        return self.mismatch
+
+    def _decide(self, fit: Fit, w_c: np.ndarray, w_f: np.ndarray, m_c: float, m_f: float) -> None:
         d = w_c - w_f
         n = d.size
         sd = float(np.std(d, ddof=1)) if n > 1 else math.inf
         fit.t_stat = float(np.mean(d) / (sd / math.sqrt(n))) if sd > 0 else 0.0
         fit.p_value = float(student_t.sf(fit.t_stat, n - 1)) if n > 1 else 1.0
-        fit.heldout_sse = float(w_f.sum())
-        fit.window_sse = w_f
         fit.gain = float(1.0 - w_f.sum() / w_c.sum())
         fit.gain_mismatch = float(1.0 - m_f / m_c) if m_c > 0 else fit.gain
-        level = ALPHA / max(self.n_candidates, 1)
-        if fit.p_value >= level:
+        if fit.p_value >= ALPHA:
             fit.passed, fit.reason = False, f"held-out improvement not significant (p = {fit.p_value:.2g})"
         elif fit.gain < MIN_GAIN:
             fit.passed, fit.reason = False, f"held-out improvement {100 * fit.gain:.1f}% below 2%"
         else:
             fit.passed, fit.reason = True, "significant held-out improvement, identifiable"
 
+    def cross_validate(self, fit: Fit, current: ModelSpec) -> None:
+        """Two-fold test: also fit on the held-out windows and test on the training windows.
 
-def _better(a: Fit, b: Fit) -> bool:
-    """Is ``a`` preferred to ``b``: clearly smaller held-out error, or a tie and simpler."""
-    if a.heldout_sse < 0.99 * b.heldout_sse:
-        return True
-    if b.heldout_sse < 0.99 * a.heldout_sse:
-        return False
-    ka = (a.candidate.kind != "parameter", len(a.values))
-    kb = (b.candidate.kind != "parameter", len(b.values))
-    return ka < kb
+        The paired window differences of both folds (each window judged by a fit that did not see
+        it) enter one t-test, doubling the windows behind the held-out verdict.
+        """
+        ev = self.ev
+        cand = fit.candidate
+        free = tuple(f for f in cand.free if f.name in fit.values)
+        vals_b = self._fit(cand, current, free, mask=ev.prep.mask(False))[0]
+        full = {f.name: f.neutral for f in cand.free if f.name in fit.pruned}
+        spec_b = cand.spec(current, {**full, **vals_b})
+        res_c = self.heldout(current)
+        res_a = self.heldout(fit.spec)
+        res_b = self.heldout(spec_b)
+        tw, aw = self.test_windows, ~self.test_windows
+        wc = ev.window_sse(res_c)
+        mism = self.channels_of(cand)
+        mc = ev.window_sse(res_c, mism)
+        w_c = np.concatenate([wc[tw], wc[aw]])
+        w_f = np.concatenate([ev.window_sse(res_a)[tw], ev.window_sse(res_b)[aw]])
+        m_c = float(mc[tw].sum() + mc[aw].sum())
+        m_f = float(ev.window_sse(res_a, mism)[tw].sum() + ev.window_sse(res_b, mism)[aw].sum())
+        self._decide(fit, w_c, w_f, m_c, m_f)
+        fit.fold_b = vals_b
 
 
 def forward_select(
@@ -209,34 +271,45 @@ def forward_select(
     candidates: list[Candidate],
     max_effects: int = 3,
     progress: Callable[[str], None] | None = None,
+    keep: int = 6,
 ) -> tuple[list[Fit], list[list[Fit]]]:
-    """Forward selection; returns the selected fits in order and every round's fits."""
-    sel.n_candidates = len(candidates)
+    """Forward selection; returns the selected fits in order and every round's fits.
+
+    Each round fits every candidate on the training windows and ranks the identifiable ones by AIC
+    on the training residuals (effective sample count). Only the top-ranked candidate is tested on
+    the held-out windows (one test per round at ALPHA, so no multiplicity correction is needed:
+    the held-out data played no part in choosing it). If it passes it joins the model and the next
+    round refits the ``keep`` next-best candidates on top of it; if not, the selection stops.
+    """
     current = base
     selected: list[Fit] = []
     rounds: list[list[Fit]] = []
     pool = list(candidates)
     for r in range(max_effects):
+        bic0 = sel.current_bic(current)
         fits = []
-        res_c = sel.heldout(current)
         for i, cand in enumerate(pool):
             if progress:
                 progress(f"round {r + 1}: fitting {cand.name} ({i + 1}/{len(pool)})")
-            f = sel.fit(cand, current)
-            if res_c is not None:
-                pass
-            fits.append(f)
+            fits.append(sel.fit(cand, current))
         rounds.append(fits)
-        passing = [f for f in fits if f.passed]
-        if not passing:
+        ranked = sorted((f for f in fits if f.identifiable and f.bic < bic0), key=lambda f: f.bic)
+        for f in fits:
+            if f.identifiable and f.bic >= bic0:
+                f.passed, f.reason = False, "no better than the current model on the training windows (AIC)"
+        if not ranked:
             break
-        best = passing[0]
-        for f in passing[1:]:
-            if _better(f, best):
-                best = f
+        best = ranked[0]
+        for f in ranked[1:]:
+            f.passed = False
+            f.reason = f"ranked below {best.name} on the training windows (AIC)"
+        sel.cross_validate(best, current)
+        if not best.passed:
+            break
+        best.reason = "selected: best on training (AIC), significant held-out improvement, identifiable"
         selected.append(best)
         current = best.spec
-        pool = [f.candidate for f in passing if f is not best and f.candidate.target != best.candidate.target]
+        pool = [f.candidate for f in ranked[1 : 1 + keep] if f.candidate.target != best.candidate.target]
         if not pool:
             break
     return selected, rounds

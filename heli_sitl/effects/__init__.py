@@ -198,7 +198,7 @@ class Runtime:
     def reset(self, x: np.ndarray, u: np.ndarray, e_env: np.ndarray | None = None) -> None:
         e = S.ext_neutral() if e_env is None else e_env
         self.xa = initial_effect_states(x, np.asarray(u, float), self.p, e, self.vec.q)
-        n = int(math.ceil(float(np.max(self.vec.delay)) / self.dt)) + 2
+        n = math.ceil(float(np.max(self.vec.delay)) / self.dt) + 2
         self._hist = deque([np.asarray(u, float).copy()] * n, maxlen=n)
 
     def delayed(self, u: np.ndarray) -> np.ndarray:
@@ -208,7 +208,7 @@ class Runtime:
         out = np.empty(4)
         for i in range(4):
             s = self.vec.delay[i] / self.dt
-            k = int(math.floor(s))
+            k = math.floor(s)
             f = s - k
             a = hist[-1 - k][i]
             b = hist[-2 - k][i] if k + 2 <= len(hist) else a

@@ -40,5 +40,5 @@ DEFINITION = EffectDef(
     ),
     main="delta_lon_s",
     write=_write,
-    channels=("q", "p", "w", "r"),
+    channels=("a_s", "b_s", "w", "a_z", "r"),
 )

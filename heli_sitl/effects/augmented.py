@@ -19,8 +19,16 @@ from __future__ import annotations
 import numpy as np
 from numba import prange
 
-from heli_sitl.effects import cg_offset, dynamic_inflow, flapback, fuselage_moment, ground_effect
-from heli_sitl.effects import inertia_product, rotor_speed_droop, servo_lag
+from heli_sitl.effects import (
+    cg_offset,
+    dynamic_inflow,
+    flapback,
+    fuselage_moment,
+    ground_effect,
+    inertia_product,
+    rotor_speed_droop,
+    servo_lag,
+)
 from heli_sitl.effects import layout as Lq
 from heli_sitl.model import params as P
 from heli_sitl.model import state as S
@@ -29,15 +37,28 @@ from heli_sitl.model.dynamics import derivatives
 from heli_sitl.model.kinematics import air_velocity
 
 NZ = S.N_STATES + Lq.N_XA
+WORK_LEN = S.N_EXT + S.N_INPUTS + 6
 
 
 @kernel
 def aug_derivatives(
-    x: np.ndarray, xa: np.ndarray, u: np.ndarray, p: np.ndarray, e0: np.ndarray, q: np.ndarray,
-    x_dot: np.ndarray, xa_dot: np.ndarray, out: np.ndarray,
-) -> None:  # fmt: skip
-    """Rates of the model states (x_dot) and the effect states (xa_dot); outputs into ``out``."""
-    u_eff = np.empty(S.N_INPUTS)
+    x: np.ndarray,
+    xa: np.ndarray,
+    u: np.ndarray,
+    p: np.ndarray,
+    e0: np.ndarray,
+    q: np.ndarray,
+    x_dot: np.ndarray,
+    xa_dot: np.ndarray,
+    out: np.ndarray,
+    work: np.ndarray,
+) -> None:
+    """Rates of the model states (x_dot) and the effect states (xa_dot); outputs into ``out``.
+
+    ``work`` is scratch space of WORK_LEN elements (no allocation on the hot path).
+    """
+    e = work[: S.N_EXT]
+    u_eff = work[S.N_EXT : S.N_EXT + S.N_INPUTS]
     for i in range(S.N_INPUTS):
         tau = q[Lq.Q_TAU_LAT + i]
         if tau > 0.0:
@@ -45,7 +66,7 @@ def aug_derivatives(
         else:
             u_eff[i] = u[i]
         xa_dot[Lq.XA_LAT + i] = servo_lag.lag_rate(u[i], xa[Lq.XA_LAT + i], tau)
-    e = e0.copy()
+    e[:] = e0
     e[S.WIND_N] += q[Lq.Q_WIND_N]
     e[S.WIND_E] += q[Lq.Q_WIND_E]
     e[S.WIND_D] += q[Lq.Q_WIND_D]
@@ -72,8 +93,10 @@ def aug_derivatives(
 
     m = p[P.M]
     J_xx, J_yy, J_zz = p[P.J_XX], p[P.J_YY], p[P.J_ZZ]
-    dF = np.zeros(3)
-    dMom = np.zeros(3)
+    dF = work[S.N_EXT + S.N_INPUTS : S.N_EXT + S.N_INPUTS + 3]
+    dMom = work[S.N_EXT + S.N_INPUTS + 3 : WORK_LEN]
+    dF[:] = 0.0
+    dMom[:] = 0.0
     tau_l = q[Lq.Q_TAU_LAMBDA]
     if tau_l > 0.0:
         v_qs = out[S.O_V_I_MR]
@@ -140,27 +163,34 @@ def initial_effect_states(
     x_dot = np.empty(S.N_STATES)
     xa_dot = np.empty(Lq.N_XA)
     out = np.empty(S.N_OUT)
+    work = np.empty(WORK_LEN)
     q0 = q.copy()
     q0[Lq.Q_TAU_LAMBDA] = 0.0
     if q[Lq.Q_DROOP_ON] > 0.0:
         for _ in range(60):  # fixed point of omega = 1 - (P_mr(omega) - P_0) / K_gov, damped
-            aug_derivatives(x, xa, u, p, e0, q0, x_dot, xa_dot, out)
+            aug_derivatives(x, xa, u, p, e0, q0, x_dot, xa_dot, out, work)
             w = 1.0 - (out[S.O_P_MR] - q[Lq.Q_P_0]) / q[Lq.Q_K_GOV]
             w_new = min(max(0.5 * (w + xa[Lq.XA_OMEGA]), 0.5), 1.2)
             if abs(w_new - xa[Lq.XA_OMEGA]) < 1e-10:
                 xa[Lq.XA_OMEGA] = w_new
                 break
             xa[Lq.XA_OMEGA] = w_new
-    aug_derivatives(x, xa, u, p, e0, q0, x_dot, xa_dot, out)
+    aug_derivatives(x, xa, u, p, e0, q0, x_dot, xa_dot, out, work)
     xa[Lq.XA_VI] = out[S.O_V_I_MR]
     return xa
 
 
 @kernel
 def aug_rk4_step(
-    x: np.ndarray, xa: np.ndarray, u: np.ndarray, p: np.ndarray, e0: np.ndarray, q: np.ndarray, h: float,
+    x: np.ndarray,
+    xa: np.ndarray,
+    u: np.ndarray,
+    p: np.ndarray,
+    e0: np.ndarray,
+    q: np.ndarray,
+    h: float,
     out: np.ndarray,
-) -> None:  # fmt: skip
+) -> None:
     """One RK4 step of (x, xa) in place; inputs and e held over the step; ``out`` at the start."""
     nx = S.N_STATES
     na = Lq.N_XA
@@ -170,6 +200,7 @@ def aug_rk4_step(
     scratch = np.empty(S.N_OUT)
     xd = np.empty(nx)
     ad = np.empty(na)
+    work = np.empty(WORK_LEN)
     for stage in range(4):
         if stage == 0:
             xt[:] = x
@@ -180,7 +211,7 @@ def aug_rk4_step(
                 xt[i] = x[i] + c * h * k[stage - 1, i]
             for i in range(na):
                 at[i] = xa[i] + c * h * k[stage - 1, nx + i]
-        aug_derivatives(xt, at, u, p, e0, q, xd, ad, out if stage == 0 else scratch)
+        aug_derivatives(xt, at, u, p, e0, q, xd, ad, out if stage == 0 else scratch, work)
         k[stage, :nx] = xd
         k[stage, nx:] = ad
     for i in range(nx):
@@ -191,9 +222,16 @@ def aug_rk4_step(
 
 @kernel
 def aug_step(
-    x: np.ndarray, xa: np.ndarray, u: np.ndarray, p: np.ndarray, e0: np.ndarray, q: np.ndarray,
-    dt: float, substeps: int, out: np.ndarray,
-) -> None:  # fmt: skip
+    x: np.ndarray,
+    xa: np.ndarray,
+    u: np.ndarray,
+    p: np.ndarray,
+    e0: np.ndarray,
+    q: np.ndarray,
+    dt: float,
+    substeps: int,
+    out: np.ndarray,
+) -> None:
     """Advance (x, xa) in place by one sample period ``dt`` in ``substeps`` RK4 steps."""
     scratch = np.empty(S.N_OUT)
     h = dt / substeps
@@ -203,9 +241,15 @@ def aug_step(
 
 @parallel_kernel
 def replay_batch(
-    X0: np.ndarray, XA0: np.ndarray, U: np.ndarray, p: np.ndarray, e0: np.ndarray, q: np.ndarray,
-    dt: float, substeps: int,
-) -> np.ndarray:  # fmt: skip
+    X0: np.ndarray,
+    XA0: np.ndarray,
+    U: np.ndarray,
+    p: np.ndarray,
+    e0: np.ndarray,
+    q: np.ndarray,
+    dt: float,
+    substeps: int,
+) -> np.ndarray:
     """B short replays from X0 (B, 15), XA0 (B, N_XA) through U (B, n, 4); states (B, n + 1, 15)."""
     B = X0.shape[0]
     n = U.shape[1]
@@ -223,33 +267,46 @@ def replay_batch(
 
 @kernel
 def along_recording(
-    X: np.ndarray, U: np.ndarray, t: np.ndarray, p: np.ndarray, e0: np.ndarray, q: np.ndarray,
+    X: np.ndarray,
+    U: np.ndarray,
+    Uh: np.ndarray,
+    t: np.ndarray,
+    p: np.ndarray,
+    e0: np.ndarray,
+    q: np.ndarray,
     int0: float,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Model rates at the recorded states (equation error), with the unrecorded states filtered.
 
+    U (n, 4) are the (delayed) commands, held over each sample period: they drive the effect states.
+    Uh are the commands the rate at a sample sees where they act directly (the held commands averaged
+    over the half periods either side, see ``diagnose.core``).
     X (n, 15) are recorded states; their yaw-gyro integrator (Eq 50, not recorded) and the effect
     states are integrated along the recording from ``int0`` and their equilibrium. Returns the
-    model's state rates (n, 15), outputs (n, N_OUT) and the filtered integrator (n,).
+    model's state rates (n, 15), outputs (n, N_OUT), the filtered integrator (n,) and the filtered
+    effect states (n, N_XA).
     """
     n = X.shape[0]
     XD = np.empty((n, S.N_STATES))
     OUT = np.empty((n, S.N_OUT))
     INT = np.empty(n)
+    XA = np.empty((n, Lq.N_XA))
     x = X[0].copy()
     x[S.DELTA_PED_INT] = int0
     xa = initial_effect_states(x, U[0], p, e0, q)
     xd = np.empty(S.N_STATES)
     ad = np.empty(Lq.N_XA)
     out = np.empty(S.N_OUT)
+    work = np.empty(WORK_LEN)
     integ = int0
     for k in range(n):
         x[:] = X[k]
         x[S.DELTA_PED_INT] = integ
-        aug_derivatives(x, xa, U[k], p, e0, q, xd, ad, out)
+        aug_derivatives(x, xa, Uh[k], p, e0, q, xd, ad, out, work)
         XD[k] = xd
         OUT[k] = out
         INT[k] = integ
+        XA[k] = xa
         if k + 1 < n:
             h = t[k + 1] - t[k]
             # exponential update of lag-type states keeps the filter stable for any step
@@ -260,9 +317,9 @@ def along_recording(
                 elif i == Lq.XA_VI:
                     tau = q[Lq.Q_TAU_LAMBDA]
                 if tau > 0.0:
-                    target = xa[i] + tau * ad[i]
+                    target = U[k, i] if i < 4 else xa[i] + tau * ad[i]
                     xa[i] = target + (xa[i] - target) * np.exp(-h / tau)
                 else:
                     xa[i] += h * ad[i]
             integ += h * xd[S.DELTA_PED_INT]
-    return XD, OUT, INT
+    return XD, OUT, INT, XA

@@ -51,7 +51,7 @@ class EffectDef:
     params: tuple[Param, ...]
     main: str
     write: Callable[[dict[str, float], Vectors, Any], None]  # (values, vectors, vehicle) -> None
-    channels: tuple[str, ...]  # recording channels it acts on first (for reporting)
+    channels: tuple[str, ...]  # equation-error channels it acts on first (its held-out error)
 
     def param(self, name: str) -> Param:
         for prm in self.params:

@@ -41,5 +41,5 @@ DEFINITION = EffectDef(
     ),
     main="dx_m",
     write=_write,
-    channels=("q", "p", "theta", "phi"),
+    channels=("p", "q"),
 )

@@ -41,5 +41,5 @@ DEFINITION = EffectDef(
     params=(Param("k_mu_rad", "rad", 0.0, -3.0, 3.0, "TPP tilt per unit advance ratio", start=0.1),),
     main="k_mu_rad",
     write=_write,
-    channels=("a_s", "b_s", "q", "p"),
+    channels=("a_s", "b_s"),
 )

@@ -23,9 +23,16 @@ from heli_sitl.model._jit import kernel
 
 @kernel
 def moments(
-    u_a: float, v_a: float, w_a: float, S_fx: float, S_fy: float, S_fz: float, rho: float,
-    x_cp: float, z_cp: float,
-) -> tuple[float, float, float]:  # fmt: skip
+    u_a: float,
+    v_a: float,
+    w_a: float,
+    S_fx: float,
+    S_fy: float,
+    S_fz: float,
+    rho: float,
+    x_cp: float,
+    z_cp: float,
+) -> tuple[float, float, float]:
     """Fuselage moments (dL, dM, dN) [N*m], body frame."""
     X_f = -0.5 * rho * S_fx * abs(u_a) * u_a
     Y_f = -0.5 * rho * S_fy * abs(v_a) * v_a
@@ -47,5 +54,5 @@ DEFINITION = EffectDef(
     ),
     main="x_cp_m",
     write=_write,
-    channels=("r", "q", "p"),
+    channels=("p", "q", "r"),
 )

@@ -12,8 +12,6 @@ from __future__ import annotations
 
 from typing import Any
 
-import numpy as np
-
 from heli_sitl.effects import layout as Lq
 from heli_sitl.effects.base import EffectDef, Param, Vectors
 from heli_sitl.model._jit import kernel

@@ -22,9 +22,17 @@ from heli_sitl.model._jit import kernel
 
 @kernel
 def rates(
-    p: float, q: float, r: float, p0_dot: float, q0_dot: float, r0_dot: float,
-    J_xx: float, J_yy: float, J_zz: float, J_xz: float,
-) -> tuple[float, float, float]:  # fmt: skip
+    p: float,
+    q: float,
+    r: float,
+    p0_dot: float,
+    q0_dot: float,
+    r0_dot: float,
+    J_xx: float,
+    J_yy: float,
+    J_zz: float,
+    J_xz: float,
+) -> tuple[float, float, float]:
     """Body angular accelerations (p', q', r') with the product of inertia [rad/s^2]."""
     if J_xz == 0.0:
         return p0_dot, q0_dot, r0_dot

@@ -70,5 +70,5 @@ DEFINITION = EffectDef(
     ),
     main="K_gov_W",
     write=_write,
-    channels=("w", "a_z", "r"),
+    channels=("w", "a_z"),
 )

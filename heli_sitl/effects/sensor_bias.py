@@ -41,7 +41,7 @@ DEFINITION = EffectDef(
             f"bias of the {n.split('_')[0]} {n.split('_')[1]} axis",
         )
         for n in NAMES
-    ),  # fmt: skip
+    ),
     main="gyro_q_rad_s",
     write=_write,
     channels=("phi", "theta", "psi", "a_x", "a_y", "a_z"),

@@ -9,8 +9,6 @@ from __future__ import annotations
 
 from typing import Any
 
-import numpy as np
-
 from heli_sitl.effects import layout as Lq
 from heli_sitl.effects.base import EffectDef, Param, Vectors
 from heli_sitl.model._jit import kernel
@@ -40,5 +38,5 @@ DEFINITION = EffectDef(
     ),
     main="tau_lon_s",
     write=_write,
-    channels=("q", "p", "w", "r"),
+    channels=("a_s", "b_s", "w", "a_z", "r"),
 )

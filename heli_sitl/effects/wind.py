@@ -30,5 +30,5 @@ DEFINITION = EffectDef(
     ),
     main="wind_n_m_s",
     write=_write,
-    channels=("u", "v", "a_x", "a_y"),
+    channels=("u", "v", "w", "a_x", "a_y", "a_z"),
 )

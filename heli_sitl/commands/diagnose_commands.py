@@ -1,0 +1,86 @@
+"""``heli-sitl diagnose``: locate and explain the mismatch between a recording and the model."""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+
+def add_parser(sub: Any, name: str) -> None:
+    p = sub.add_parser(
+        name,
+        help="find where a recording and the model disagree, name the missing physics, fit it",
+        description="Locate the mismatch between a flight recording and the vehicle model, select the "
+        "missing physics from the effects catalog (or a parameter refit), fit it and show the held-out "
+        "improvement.",
+    )
+    p.add_argument("recording", metavar="REC", help="recording (.csv, or a .tlog telemetry log)")
+    p.add_argument("--vehicle", metavar="FILE", help="vehicle TOML (default: bundled HeLion)")
+    p.add_argument("--json", action="store_true", help="print the result as JSON")
+    p.add_argument("--report", metavar="DIR", help="write an HTML report with plots into DIR")
+    p.add_argument("--write-vehicle", metavar="OUT.toml", help="write the fitted vehicle file")
+    p.add_argument(
+        "--states",
+        choices=("truth", "estimate"),
+        default="estimate",
+        help="for .tlog input: states from the ground-truth or the estimator messages",
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress messages on standard error")
+    p.set_defaults(func=cmd_diagnose)
+
+
+def _read(path: str, states: str):
+    from heli_sitl import recording
+    from heli_sitl.cli import CliError
+
+    if path.lower().endswith(".tlog"):
+        reader = getattr(recording, "read_tlog", None)
+        if reader is None:
+            raise CliError(f"{path}: reading .tlog logs is not available in this installation")
+        rec = reader(path, states=states)
+        return rec
+    return recording.read_csv(path, min_duration_s=10.0, max_gap_factor=5.0)
+
+
+def cmd_diagnose(args: Any) -> int:
+    from heli_sitl.diagnose.run import diagnose, write_vehicle
+    from heli_sitl.effects import EffectSet
+    from heli_sitl.model.params import load_vehicle
+
+    vehicle = load_vehicle(args.vehicle)
+    effects = EffectSet.from_vehicle_file(args.vehicle)
+    rec = _read(args.recording, args.states)
+    t0 = time.monotonic()
+
+    def progress(msg: str) -> None:
+        if not args.quiet:
+            print(f"[{time.monotonic() - t0:6.1f} s] {msg}", file=sys.stderr, flush=True)
+
+    diag = diagnose(rec, vehicle, effects, progress=progress)
+    result = diag.as_json()
+    if args.report:
+        from heli_sitl.diagnose.report import write_report
+
+        progress(f"writing the report to {args.report}")
+        write_report(diag, args.report, Path(args.recording).name)
+    if args.write_vehicle:
+        write_vehicle(diag, args.write_vehicle, Path(args.recording).name)
+        progress(f"wrote {args.write_vehicle}")
+    if args.json:
+        print(json.dumps(result, indent=1))
+    else:
+        print(result["verdict"])
+        for m in result["mismatch"]:
+            band = m["band_rad_s"]
+            band_s = f", band {band[0]:.1f}-{band[1]:.1f} rad/s" if band else ""
+            print(f"  mismatch: {m['axis']} ({', '.join(m['channels'])}), {m['regime']}{band_s}")
+        for e in result["effects"]:
+            pars = ", ".join(
+                f"{k} = {v:.4g} +- {e['uncertainty'].get(k, float('nan')):.2g}"
+                for k, v in e["parameters"].items()
+            )
+            print(f"  {e['name']}: {pars}; held-out error -{100 * e['held_out_improvement']:.0f}%")
+    return 0

@@ -1,0 +1,201 @@
+"""Locate the mismatch: which channels and axes, which regime, which time windows, which band.
+
+Channels. The base model's equation-error residual of a channel is noise and turbulence when the
+model is right, and partly predictable from the flight condition when it is not. A linear
+black-box regression of the residual on the states, inputs, input rates and simple nonlinear
+terms is fitted on the training windows; a channel is a mismatch channel when that regression
+predicts a fraction of the held-out residual (R^2 >= 0.05) that a one-sided paired t-test across
+held-out windows finds significant at 0.01 / (number of channels).
+
+Regime. The mismatch energy of an axis is binned by speed, height above ground, climb rate,
+collective and yaw rate (quartiles); the bin with the largest mean energy relative to the whole
+recording names the regime. Time windows: the windows with more than twice the median energy.
+
+Band. As in the paper's identification step, frequency responses with coherence from the axis'
+input to the measured and to the model's rate (conditioned on the other three inputs) are
+compared; the band is where they differ by more than 20% at coherence >= 0.6. A phase difference
+that grows with frequency is a delay; its slope is reported.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.stats import t as student_t
+
+from heli_sitl import freqresp
+from heli_sitl.diagnose.core import AXES, INPUT_OF_AXIS, Evaluator, axis_of
+from heli_sitl.model import state as S
+from heli_sitl.recording import INPUT_COLUMNS
+
+R2_MIN = 0.05
+ALPHA = 0.01
+REGIME_LABELS = {
+    "speed_m_s": "speed {lo:.1f}-{hi:.1f} m/s",
+    "height_m": "height above ground {lo:.2f}-{hi:.2f} m",
+    "climb_rate_m_s": "climb rate {lo:.2f}-{hi:.2f} m/s",
+    "collective": "collective {lo:.3f}-{hi:.3f}",
+    "yaw_rate_rad_s": "yaw rate {lo:.2f}-{hi:.2f} rad/s",
+}
+
+
+@dataclass
+class AxisMismatch:
+    axis: str
+    channels: list[str]
+    regime: str
+    windows_s: list[list[float]]
+    band_rad_s: list[float] | None
+    phase_delay_s: float | None = None
+    regime_table: dict[str, list[tuple[float, float, float]]] = field(default_factory=dict)
+    freq: dict[str, np.ndarray] = field(default_factory=dict)
+
+    def as_json(self) -> dict:
+        return {
+            "axis": self.axis,
+            "channels": self.channels,
+            "regime": self.regime,
+            "windows_s": self.windows_s,
+            "band_rad_s": self.band_rad_s,
+        }
+
+
+@dataclass
+class Location:
+    r2: dict[str, float]
+    p: dict[str, float]
+    mismatch_channels: list[str]
+    axes: list[AxisMismatch]
+
+    def channel_mask(self, channels: tuple[str, ...]) -> np.ndarray:
+        idx = [channels.index(c) for c in self.mismatch_channels]
+        return np.array(idx if idx else list(range(len(channels))), dtype=int)
+
+
+def _regressors(ev: Evaluator) -> np.ndarray:
+    prep = ev.prep
+    X = prep.X
+    U = prep.U
+    cols = [np.ones(prep.n)]
+    for name in ("u", "v", "w", "p", "q", "r", "phi", "theta", "a_s", "b_s"):
+        cols.append(X[:, S.STATE_NAMES.index(name)])
+    for i in range(4):
+        cols.append(U[:, i])
+        cols.append(np.gradient(U[:, i], prep.t))
+    u, v, w = X[:, S.U], X[:, S.V], X[:, S.W]
+    cols += [np.abs(u) * u, np.abs(v) * v, np.abs(w) * w, u * u + v * v]
+    h = np.maximum(-X[:, S.Z_N], 0.05)
+    cols.append(1.0 / (h + 0.3) ** 2)
+    cols.append(X[:, S.P] ** 2 + X[:, S.R] ** 2)
+    Phi = np.column_stack(cols)
+    sd = Phi.std(axis=0)
+    sd[sd == 0] = 1.0
+    sd[0] = 1.0
+    return Phi / sd
+
+
+def mismatch_channels(ev: Evaluator, res: np.ndarray) -> tuple[dict, dict, list[str]]:
+    prep = ev.prep
+    Phi = _regressors(ev)
+    tr = prep.mask(True)
+    beta, *_ = np.linalg.lstsq(Phi[tr], res[tr], rcond=None)
+    pred = Phi @ beta
+    test_w = ~prep.train
+    r2, pv, chosen = {}, {}, []
+    nC = res.shape[1]
+    for c, name in enumerate(prep.channels):
+        before = np.array([np.sum(res[i0:i1, c] ** 2) for i0, i1 in prep.windows])[test_w]
+        after = np.array([np.sum((res[i0:i1, c] - pred[i0:i1, c]) ** 2) for i0, i1 in prep.windows])[test_w]
+        d = before - after
+        r2[name] = float(1.0 - after.sum() / before.sum())
+        sd = float(np.std(d, ddof=1)) if d.size > 1 else 0.0
+        tval = float(np.mean(d) / (sd / math.sqrt(d.size))) if sd > 0 else 0.0
+        pv[name] = float(student_t.sf(tval, d.size - 1)) if d.size > 1 else 1.0
+        if r2[name] >= R2_MIN and pv[name] < ALPHA / nC:
+            chosen.append(name)
+    return r2, pv, chosen
+
+
+def _regime(ev: Evaluator, energy: np.ndarray) -> tuple[str, dict]:
+    prep = ev.prep
+    ok = ev.window_id >= 0
+    mean_all = float(energy[ok].mean()) if ok.any() else 0.0
+    best = ("all regimes", 1.0)
+    table = {}
+    for key, var in prep.regimes.items():
+        v = var[ok]
+        en = energy[ok]
+        edges = np.quantile(v, [0.0, 0.25, 0.5, 0.75, 1.0])
+        rows = []
+        for lo, hi in itertools.pairwise(edges):
+            sel = (v >= lo) & (v <= hi)
+            ratio = float(en[sel].mean() / mean_all) if sel.any() and mean_all > 0 else 0.0
+            rows.append((float(lo), float(hi), ratio))
+            if ratio > best[1] * 1.0 and ratio >= 1.3:
+                best = (REGIME_LABELS[key].format(lo=lo, hi=hi) + f" ({ratio:.1f}x the mean mismatch)", ratio)
+        table[key] = rows
+    return best[0], table
+
+
+def _band(ev: Evaluator, axis: str, model: np.ndarray) -> tuple[list[float] | None, float | None, dict]:
+    prep = ev.prep
+    name = AXES[axis][0]
+    c = prep.channels.index(name)
+    dur = prep.t[-1] - prep.t[0]
+    wins = tuple(w for w in (4.0, 8.0, 16.0) if w <= dur / 2) or (dur / 3,)
+    omega = freqresp.log_grid(2 * math.pi * 2 / max(wins), min(30.0, 0.8 * math.pi / prep.dt), 40)
+    try:
+        fr = freqresp.estimate_miso(
+            prep.dt, prep.U, np.column_stack([prep.Y[:, c], model[:, c]]), windows_s=wins, omega=omega
+        )
+    except ValueError:
+        return None, None, {}
+    i = INPUT_OF_AXIS[axis]
+    Hm, Hb = fr.H[:, 0, i], fr.H[:, 1, i]
+    coh = np.minimum(fr.coherence[:, 0, i], fr.coherence[:, 1, i])
+    rel = np.abs(Hm - Hb) / np.maximum(np.abs(Hb), 1e-12)
+    good = coh >= 0.6
+    bad = good & (rel > 0.2)
+    band = [float(omega[bad].min()), float(omega[bad].max())] if bad.any() else None
+    delay = None
+    if good.sum() >= 4:
+        ph = np.unwrap(np.angle(Hm[good] / Hb[good]))
+        w = omega[good]
+        slope = float(np.polyfit(w, ph, 1)[0])
+        if slope < 0:
+            delay = -slope
+    info = {
+        "omega": omega,
+        "H_rec": Hm,
+        "H_model": Hb,
+        "coherence": coh,
+        "input": INPUT_COLUMNS[i],
+        "output": name + "_dot",
+    }
+    return band, delay, info
+
+
+def locate(ev: Evaluator, res: np.ndarray, model: np.ndarray) -> Location:
+    """Where the base model's residuals ``res`` (weighted, (n, C)) say the mismatch lives."""
+    prep = ev.prep
+    r2, pv, chans = mismatch_channels(ev, res)
+    axes: list[AxisMismatch] = []
+    for axis in AXES:
+        mine = [c for c in chans if axis_of(c) == axis]
+        if not mine:
+            continue
+        idx = [prep.channels.index(c) for c in mine]
+        energy = np.sum(res[:, idx] ** 2, axis=1)
+        regime, table = _regime(ev, energy)
+        wse = np.array([energy[i0:i1].mean() for i0, i1 in prep.windows])
+        med = float(np.median(wse))
+        top = [k for k in np.argsort(-wse)[:5] if wse[k] > 2.0 * med]
+        windows = [
+            [float(prep.t[prep.windows[k][0]]), float(prep.t[prep.windows[k][1] - 1])] for k in sorted(top)
+        ]
+        band, delay, info = _band(ev, axis, model)
+        axes.append(AxisMismatch(axis, mine, regime, windows, band, delay, table, info))
+    return Location(r2, pv, chans, axes)

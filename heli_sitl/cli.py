@@ -14,6 +14,7 @@ from collections.abc import Sequence
 
 # sub-command name -> module in heli_sitl.commands providing ``add_parser`` and ``run``
 COMMANDS: dict[str, str] = {
+    "diagnose": "diagnose_commands",
     "trim": "model_commands",
     "linearize": "model_commands",
     "hover-model": "model_commands",

@@ -40,7 +40,10 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="heli-sitl", description=__doc__.splitlines()[0])
+    parser = _Parser(
+        prog="heli-sitl",
+        description="The HeLion helicopter model, its lockstep MAVLink SITL, and the tools around it.",
+    )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
     for name, module in COMMANDS.items():

@@ -53,9 +53,58 @@ def loop_speed() -> None:
     print(f"   flight ok: {res.ok} {res.reason}")
     print(f"   simulated {sim:.1f} s in {wall:.1f} s wall, start-up included: {sim / wall:.1f}x real time")
     print(f"   SITL's lockstep figure: {summary.get('rtf')}x; both processes used {cpu:.1f} CPU s: ")
-    print(f"   {sim / cpu:.1f} simulated seconds per CPU second (the factor on an idle 2-core machine)")
+    print(f"   {sim / cpu:.1f} simulated seconds per CPU second, start-up of both processes included")
     _ = ap_out
+    steady_state()
     frame_costs()
+
+
+def _pair(duration: float) -> tuple[float, float, dict]:
+    """SITL (--duration) and autopilot processes, the vehicle idle on the ground: (wall, CPU, summary)."""
+    from heli_sitl.commands.fly_commands import _sitl_port, _sitl_summary
+
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "sitl.out"
+        cmd = [
+            sys.executable,
+            "-m",
+            "heli_sitl",
+            "sim",
+            "--port",
+            "0",
+            "--speed",
+            "max",
+            "--no-zenoh",
+            "--quiet",
+        ]
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
+        t0 = time.perf_counter()
+        sitl = subprocess.Popen(
+            [*cmd, "--duration", str(duration)], stdout=open(out, "w"), stderr=subprocess.STDOUT
+        )
+        port = _sitl_port(out, sitl)
+        ap = subprocess.Popen(
+            [sys.executable, "-m", "autopilot", "--port", str(port), "--no-gcs", "--connect-timeout", "0.5"],
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+        )  # fmt: skip
+        sitl.wait()
+        ap.terminate()
+        ap.wait()
+        wall = time.perf_counter() - t0
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+        summary = _sitl_summary(out)
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return wall, cpu, summary
+
+
+def steady_state() -> None:
+    """Start-up removed: the difference between a 10 s and a 70 s run of the two processes."""
+    w1, c1, _ = _pair(10.0)
+    w2, c2, s2 = _pair(70.0)
+    frames = 60.0 * 250
+    rtf, us = 60.0 / (w2 - w1), (c2 - c1) / frames * 1e6
+    print(f"   steady state (70 s run minus 10 s run, on the ground): {rtf:.1f}x real time in lockstep,")
+    print(f"   {us:.0f} us CPU per frame for both processes; the SITL's own figure {s2.get('rtf')}x")
 
 
 def frame_costs() -> None:

@@ -168,3 +168,49 @@ def test_gcs_link_commands_mission_and_a_flight(link):
     )
     texts = [m.text for m in c.seen if m.get_type() == "STATUSTEXT"]
     assert "Landing detected" in texts and any(t.startswith("Disarmed") for t in texts)
+
+
+def test_takeoff_offboard_setpoint_loss_and_rtl_commands(link):
+    c = link
+    pos = c.pump(lambda m: m.get_type() == "GLOBAL_POSITION_INT")
+    home_amsl = (pos.alt - pos.relative_alt) * 1e-3  # the vehicle's home altitude, as a GCS reads it
+    end = time.monotonic() + 60
+    # NAV_TAKEOFF arms (after the pre-arm checks pass) and climbs to its altitude (param7 is AMSL)
+    while c.command(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, home_amsl + 4.0) != 0:
+        assert time.monotonic() < end
+        time.sleep(0.1)
+    c.pump(lambda m: m.get_type() == "HEARTBEAT" and m.custom_mode == (4 << 16) | (2 << 24))
+    # after the climb: Hold at the takeoff height
+    c.pump(lambda m: m.get_type() == "HEARTBEAT" and m.custom_mode == (4 << 16) | (3 << 24), 90.0)
+    assert c.last["GLOBAL_POSITION_INT"].relative_alt == pytest.approx(4000, abs=600)
+    # offboard needs a setpoint first
+    assert c.command(mavlink.MAV_CMD_DO_SET_MODE, 1.0, 6.0, 0.0) == mavlink.MAV_RESULT_DENIED
+    mask = 0b0000_1111_1100_0111  # velocity only (position, acceleration, yaw rate ignored)
+
+    frame = mavlink.MAV_FRAME_LOCAL_NED
+
+    def setpoint():
+        msg = c.mav.set_position_target_local_ned_encode(
+            0, 1, 1, frame, mask, 0, 0, 0, 2.0, 0, 0, 0, 0, 0, 0, 0
+        )
+        c.send(msg)
+
+    setpoint()
+    assert c.command(mavlink.MAV_CMD_DO_SET_MODE, 1.0, 6.0, 0.0) == mavlink.MAV_RESULT_ACCEPTED
+
+    def flying_north(m):
+        setpoint()  # streamed: one setpoint for every telemetry message
+        return m.get_type() == "LOCAL_POSITION_NED" and abs(m.vx - 2.0) < 0.2 and abs(m.vy) < 0.3
+
+    for _ in range(20):  # 2 s of telemetry at 10 Hz held within 0.2 m/s of 2 m/s north
+        c.pump(flying_north, 60.0)
+    # the stream stops: Hold, announced
+    c.pump(lambda m: m.get_type() == "STATUSTEXT" and "Offboard setpoint lost" in m.text, 60.0)
+    c.pump(lambda m: m.get_type() == "HEARTBEAT" and m.custom_mode == (4 << 16) | (3 << 24))
+    # return to launch: RTL mode, back over the take-off point, landed and disarmed
+    assert c.command(mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH) == mavlink.MAV_RESULT_ACCEPTED
+    c.pump(lambda m: m.get_type() == "HEARTBEAT" and m.custom_mode == (4 << 16) | (5 << 24))
+    armed = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+    c.pump(lambda m: m.get_type() == "HEARTBEAT" and not m.base_mode & armed, 120.0)
+    home = c.last["LOCAL_POSITION_NED"]
+    assert math.hypot(home.x, home.y) < 5.0  # within the GPS-origin offset of where it took off

@@ -174,8 +174,9 @@ class Autopilot:
 
     def height(self) -> float:
         """Height above the take-off point [m] (estimated)."""
-        ref = self.home[2] if self.home is not None else 0.0
-        return float(ref - self.est.pos[2])
+        if self.home is None:  # before the first arming, home is where the vehicle stands
+            return 0.0
+        return float(self.home[2] - self.est.pos[2])
 
     def geodetic(self) -> tuple[float, float, float]:
         """Estimated (lat, lon [deg], alt [m MSL])."""
@@ -497,10 +498,12 @@ class Autopilot:
         pos, vel = self._track.step(dt)
         self._put(pos, vel, self._hold_yaw)
         if self._track.done and abs(self.height() - alt) < 0.5:
+            target = self._track.b.copy()
             self._track = None
             if done is not None:
                 self._event("takeoff_done")
                 self._enter(done)
+                self._hold_point[2] = target[2]  # hold at the takeoff altitude, as PX4 does
             return True
         return False
 

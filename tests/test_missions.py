@@ -83,3 +83,9 @@ def test_bad_plan_is_refused_with_one_line(tmp_path):
     assert r.returncode == 2
     assert r.stderr.count("\n") == 1 and "command 31000 not supported" in r.stderr
     assert "Traceback" not in r.stderr
+
+
+def test_timeout_fails_saying_why():
+    r = _fly(ROOT / "missions" / "takeoff_land.plan", "--max-time", "5")
+    assert r.returncode == 2
+    assert "flight failed: timeout" in r.stderr and "Traceback" not in r.stderr

@@ -11,15 +11,24 @@ import pytest
 
 from heli_sitl.effects import CATALOG, EffectError, EffectSet
 from heli_sitl.effects import layout as Lq
-from heli_sitl.effects.augmented import aug_derivatives, initial_effect_states
+from heli_sitl.effects.augmented import WORK_LEN, aug_derivatives, initial_effect_states
 from heli_sitl.model import dynamics
 from heli_sitl.model import state as S
 from heli_sitl.model.params import load_vehicle
 
 NAMES = (
-    "actuator_delay", "servo_lag", "ground_effect", "rotor_speed_droop", "flapback", "wind",
-    "dynamic_inflow", "fuselage_moment", "inertia_product", "cg_offset", "sensor_bias",
-)  # fmt: skip
+    "actuator_delay",
+    "servo_lag",
+    "ground_effect",
+    "rotor_speed_droop",
+    "flapback",
+    "wind",
+    "dynamic_inflow",
+    "fuselage_moment",
+    "inertia_product",
+    "cg_offset",
+    "sensor_bias",
+)
 
 
 def _rates(x, u, vehicle, effects: EffectSet, xa=None):
@@ -28,7 +37,7 @@ def _rates(x, u, vehicle, effects: EffectSet, xa=None):
     if xa is None:
         xa = initial_effect_states(x, u, vehicle.p, e, vec.q)
     xd, ad, out = np.empty(S.N_STATES), np.empty(Lq.N_XA), np.empty(S.N_OUT)
-    aug_derivatives(x, xa, u, vehicle.p, e, vec.q, xd, ad, out)
+    aug_derivatives(x, xa, u, vehicle.p, e, vec.q, xd, ad, out, np.empty(WORK_LEN))
     return xd, ad, out
 
 
@@ -61,7 +70,9 @@ def test_neutral_augmented_model_is_the_paper_model(helion, hover_trim):
 def test_ground_effect_is_cheeseman_bennett(helion, hover_trim):
     R, H = helion["R_mr"], helion["H_mr"]
     x = _flight_state(hover_trim, z_n=-(R - H))  # hub one radius above the ground
-    _, _, out1 = _rates(x, hover_trim.u, helion, EffectSet.from_spec([{"name": "ground_effect", "k_ge": 1.0}]))
+    _, _, out1 = _rates(
+        x, hover_trim.u, helion, EffectSet.from_spec([{"name": "ground_effect", "k_ge": 1.0}])
+    )
     # the same thrust factor given directly to the paper's model: 1 / (1 - (1/4)^2) = 16/15
     e = S.ext_neutral()
     e[S.K_T_MR] = 16.0 / 15.0
@@ -73,8 +84,12 @@ def test_ground_effect_is_cheeseman_bennett(helion, hover_trim):
 
 def test_wind_equals_the_exogenous_wind(helion, hover_trim):
     x = _flight_state(hover_trim, u=2.0, psi=0.7)
-    xd, _, _ = _rates(x, hover_trim.u, helion, EffectSet.from_spec([{"name": "wind", "wind_n_m_s": 3.0,
-                                                                      "wind_e_m_s": -1.0}]))  # fmt: skip
+    xd, _, _ = _rates(
+        x,
+        hover_trim.u,
+        helion,
+        EffectSet.from_spec([{"name": "wind", "wind_n_m_s": 3.0, "wind_e_m_s": -1.0}]),
+    )
     e = S.ext_neutral()
     e[S.WIND_N], e[S.WIND_E] = 3.0, -1.0
     np.testing.assert_allclose(xd, dynamics.f(x, hover_trim.u, helion.p, e), rtol=1e-12, atol=1e-12)
@@ -84,7 +99,7 @@ def test_inertia_product_solves_euler_equations_with_full_tensor(helion, hover_t
     J_xz = 0.05
     x = _flight_state(hover_trim, p=0.4, q=-0.3, r=0.8, b_s=0.02)
     u = hover_trim.u
-    xd, _, out = _rates(x, u, helion, EffectSet.from_spec([{"name": "inertia_product", "J_xz_kgm2": J_xz}]))
+    xd, _, _out = _rates(x, u, helion, EffectSet.from_spec([{"name": "inertia_product", "J_xz_kgm2": J_xz}]))
     _, base_out = dynamics.evaluate(x, u, helion.p)
     J = np.array([[helion["J_xx"], 0, -J_xz], [0, helion["J_yy"], 0], [-J_xz, 0, helion["J_zz"]]])
     w = x[S.P : S.R + 1]
@@ -136,8 +151,9 @@ def test_fuselage_moment_from_free_stream_drag(helion, hover_trim):
 def test_servo_lag_and_delay_step_responses(helion, hover_trim):
     dt = 0.001
     tau, delay = 0.05, 0.02
-    effects = EffectSet.from_spec([{"name": "servo_lag", "tau_col_s": tau}, {"name": "actuator_delay",
-                                                                             "delta_col_s": delay}])  # fmt: skip
+    effects = EffectSet.from_spec(
+        [{"name": "servo_lag", "tau_col_s": tau}, {"name": "actuator_delay", "delta_col_s": delay}]
+    )
     rt = effects.runtime(helion, dt)
     x = hover_trim.x.copy()
     u = hover_trim.u.copy()
@@ -145,7 +161,7 @@ def test_servo_lag_and_delay_step_responses(helion, hover_trim):
     step = u.copy()
     step[S.DELTA_COL] += 0.1
     seen = []
-    for _ in range(int(round((delay + tau) / dt))):
+    for _ in range(round((delay + tau) / dt)):
         rt.step(x, step)
         seen.append(rt.xa[Lq.XA_COL])
     # after the delay the servo follows 1 - exp(-t / tau): at t = delay + tau it is at 1 - 1/e
@@ -157,10 +173,12 @@ def test_servo_lag_and_delay_step_responses(helion, hover_trim):
 
 def test_rotor_speed_droop_steady_state(helion, hover_trim):
     K, P0 = 5000.0, 700.0
-    effects = EffectSet.from_spec([{"name": "rotor_speed_droop", "K_gov_W": K, "J_rot_kgm2": 0.3, "P_0_W": P0}])
+    effects = EffectSet.from_spec(
+        [{"name": "rotor_speed_droop", "K_gov_W": K, "J_rot_kgm2": 0.3, "P_0_W": P0}]
+    )
     vec = effects.vectors(helion)
     xa = initial_effect_states(hover_trim.x, hover_trim.u, helion.p, S.ext_neutral(), vec.q)
-    _, ad, out = _rates(hover_trim.x, hover_trim.u, helion, effects, xa)
+    _, _ad, out = _rates(hover_trim.x, hover_trim.u, helion, effects, xa)
     # in equilibrium P_e = P_0 + K (1 - omega) equals the rotor power at that speed
     omega = xa[Lq.XA_OMEGA]
     assert omega < 1.0
@@ -169,7 +187,7 @@ def test_rotor_speed_droop_steady_state(helion, hover_trim):
 
 def test_dynamic_inflow_in_equilibrium_changes_nothing_and_lags_a_step(helion, hover_trim):
     effects = EffectSet.from_spec([{"name": "dynamic_inflow", "tau_lambda_s": 0.08}])
-    xd, ad, out = _rates(hover_trim.x, hover_trim.u, helion, effects)
+    xd, _ad, _out = _rates(hover_trim.x, hover_trim.u, helion, effects)
     np.testing.assert_allclose(xd, dynamics.f(hover_trim.x, hover_trim.u, helion.p), atol=1e-9)
     u = hover_trim.u.copy()
     u[S.DELTA_COL] -= 0.1  # more collective pitch (K_col < 0)

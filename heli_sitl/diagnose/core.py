@@ -65,6 +65,7 @@ class Prepared:
     train: np.ndarray  # bool per window
     sg_len: int
     regimes: dict[str, np.ndarray] = field(default_factory=dict)
+    flapping: bool = True  # a_s, b_s recorded
 
     @property
     def n(self) -> int:
@@ -101,8 +102,12 @@ def prepare(rec: Recording, window_s: float = 1.0, smooth_s: float = 0.2) -> Pre
     X = rec.model_states(0.0)
     X[:, S.PSI] = np.unwrap(X[:, S.PSI])
     sg = _sg_len(dt, smooth_s)
-    chans = STATE_CHANNELS + (ACCEL_CHANNELS if rec.accel is not None else ())
-    cols = [X[:, S.STATE_NAMES.index(c)] for c in STATE_CHANNELS]
+    flapping = bool(np.all(np.isfinite(X[:, [S.A_S, S.B_S]])))
+    if not flapping:  # not recorded (telemetry logs): filtered along the recording instead
+        X[:, [S.A_S, S.B_S]] = 0.0
+    state_ch = STATE_CHANNELS if flapping else STATE_CHANNELS[:-2]
+    chans = state_ch + (ACCEL_CHANNELS if rec.accel is not None else ())
+    cols = [X[:, S.STATE_NAMES.index(c)] for c in state_ch]
     # central differences, then the same smoothing filter as the model side (one linear filter on both)
     Yd = smooth(np.gradient(np.column_stack(cols), t, axis=0), sg)
     Y = np.hstack([Yd, smooth(rec.accel, sg)]) if rec.accel is not None else Yd
@@ -121,7 +126,7 @@ def prepare(rec: Recording, window_s: float = 1.0, smooth_s: float = 0.2) -> Pre
         "collective": rec.inputs[:, 2],
         "yaw_rate_rad_s": X[:, S.R],
     }
-    return Prepared(t, dt, rec.inputs.copy(), X, rec.accel, chans, Y, windows, train, sg, regimes)
+    return Prepared(t, dt, rec.inputs.copy(), X, rec.accel, chans, Y, windows, train, sg, regimes, flapping)
 
 
 @dataclass
@@ -141,7 +146,7 @@ class Evaluator:
     def __init__(self, prep: Prepared, base: ModelSpec) -> None:
         self.prep = prep
         self.e0 = S.ext_neutral()
-        self._state_idx = [S.STATE_NAMES.index(c) for c in STATE_CHANNELS]
+        self._state_idx = [S.STATE_NAMES.index(c) for c in prep.channels if c in STATE_CHANNELS]
         self.window_id = prep.window_ids()
         # blocks of whole windows, at least NUISANCE_BLOCK_S long, each with its own integrator offset
         self.blocks: list[tuple[int, int]] = []
@@ -177,7 +182,7 @@ class Evaluator:
         Uh = delayed_inputs(prep.t, prep.U, vec.delay + 0.5 * prep.dt)
         X = prep.X.copy()
         X[:, S.P : S.R + 1] -= vec.bias[Lq.B_P : Lq.B_R + 1]
-        XD, OUT, _, _ = along_recording(X, U, Uh, prep.t, p, self.e0, vec.q, int0)
+        XD, OUT, _, _, _ = along_recording(X, U, Uh, prep.t, p, self.e0, vec.q, int0, not prep.flapping)
         cols = [XD[:, i] for i in self._state_idx]
         if prep.accel is not None:
             for i in range(3):

@@ -142,7 +142,7 @@ def _regime(ev: Evaluator, energy: np.ndarray) -> tuple[str, dict]:
 
 def _band(ev: Evaluator, axis: str, model: np.ndarray) -> tuple[list[float] | None, float | None, dict]:
     prep = ev.prep
-    name = AXES[axis][0]
+    name = next(c for c in AXES[axis] if c in prep.channels)
     c = prep.channels.index(name)
     dur = prep.t[-1] - prep.t[0]
     wins = tuple(w for w in (4.0, 8.0, 16.0) if w <= dur / 2) or (dur / 3,)
@@ -178,19 +178,19 @@ def _band(ev: Evaluator, axis: str, model: np.ndarray) -> tuple[list[float] | No
     return band, delay, info
 
 
-def locate(ev: Evaluator, res: np.ndarray, model: np.ndarray) -> Location:
-    """Where the base model's residuals ``res`` (weighted, (n, C)) say the mismatch lives."""
+def _axes(
+    ev: Evaluator, chans: list[str], energy_of: np.ndarray, model: np.ndarray, windows_from: np.ndarray
+) -> list[AxisMismatch]:
     prep = ev.prep
-    r2, pv, chans = mismatch_channels(ev, res)
     axes: list[AxisMismatch] = []
     for axis in AXES:
         mine = [c for c in chans if axis_of(c) == axis]
         if not mine:
             continue
         idx = [prep.channels.index(c) for c in mine]
-        energy = np.sum(res[:, idx] ** 2, axis=1)
+        energy = np.sum(energy_of[:, idx], axis=1)
         regime, table = _regime(ev, energy)
-        wse = np.array([energy[i0:i1].mean() for i0, i1 in prep.windows])
+        wse = np.array([windows_from[i0:i1][:, idx].sum(axis=1).mean() for i0, i1 in prep.windows])
         med = float(np.median(wse))
         top = [k for k in np.argsort(-wse)[:5] if wse[k] > 2.0 * med]
         windows = [
@@ -198,4 +198,55 @@ def locate(ev: Evaluator, res: np.ndarray, model: np.ndarray) -> Location:
         ]
         band, delay, info = _band(ev, axis, model)
         axes.append(AxisMismatch(axis, mine, regime, windows, band, delay, table, info))
-    return Location(r2, pv, chans, axes)
+    return axes
+
+
+def locate(ev: Evaluator, res: np.ndarray, model: np.ndarray) -> Location:
+    """Where the base model's residuals ``res`` (weighted, (n, C)) say the mismatch lives."""
+    r2, pv, chans = mismatch_channels(ev, res)
+    return Location(r2, pv, chans, _axes(ev, chans, res**2, model, res**2))
+
+
+def explained_channels(ev: Evaluator, res0: np.ndarray, res1: np.ndarray) -> list[str]:
+    """Channels whose held-out error the fitted model lowers by at least 5%, significantly (paired
+    t-test across held-out windows at 0.01)."""
+    prep = ev.prep
+    test_w = ~prep.train
+    out = []
+    for c, name in enumerate(prep.channels):
+        b = np.array([np.sum(res0[i0:i1, c] ** 2) for i0, i1 in prep.windows])[test_w]
+        a = np.array([np.sum(res1[i0:i1, c] ** 2) for i0, i1 in prep.windows])[test_w]
+        d = b - a
+        sd = float(np.std(d, ddof=1)) if d.size > 1 else 0.0
+        tval = float(np.mean(d) / (sd / math.sqrt(d.size))) if sd > 0 else 0.0
+        p = float(student_t.sf(tval, d.size - 1)) if d.size > 1 else 1.0
+        if a.sum() <= 0.95 * b.sum() and p < ALPHA:
+            out.append(name)
+    return out
+
+
+def relocate(
+    ev: Evaluator,
+    loc: Location,
+    res0: np.ndarray,
+    res1: np.ndarray,
+    model: np.ndarray,
+    declared: tuple[str, ...] = (),
+) -> Location:
+    """The location once a model explains part of the mismatch: the black-box mismatch channels
+    plus the channels the fitted model significantly improves (else the improved ones among the
+    ``declared`` channels of the selected effects); regimes and windows from the explained error
+    (res0^2 - res1^2, where it lives)."""
+    extra = [c for c in explained_channels(ev, res0, res1) if c not in loc.mismatch_channels]
+    if not extra and not loc.mismatch_channels:
+        ok = ev.prep.mask(False)
+        extra = [
+            c
+            for c in declared
+            if c in ev.prep.channels
+            and np.sum(res1[ok, ev.prep.channels.index(c)] ** 2)
+            < np.sum(res0[ok, ev.prep.channels.index(c)] ** 2)
+        ]
+    chans = [c for c in ev.prep.channels if c in loc.mismatch_channels or c in extra]
+    explained = np.maximum(res0**2 - res1**2, 0.0)
+    return Location(loc.r2, loc.p, chans, _axes(ev, chans, explained, model, explained))

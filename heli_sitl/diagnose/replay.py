@@ -41,7 +41,7 @@ def replay(ev: Evaluator, spec: ModelSpec, horizon_s: float = 2.0, max_windows: 
     Xt = prep.X.copy()
     Xt[:, S.P : S.R + 1] -= vec.bias[Lq.B_P : Lq.B_R + 1]
     Uh = delayed_inputs(prep.t, prep.U, vec.delay + 0.5 * prep.dt)
-    _, _, INT, XA = along_recording(Xt, U, Uh, prep.t, p, ev.e0, vec.q, 0.0)
+    _, _, INT, XA, FL = along_recording(Xt, U, Uh, prep.t, p, ev.e0, vec.q, 0.0, not prep.flapping)
     n = max(2, round(horizon_s / prep.dt))
     starts = [i0 for (i0, i1), tr in zip(prep.windows, prep.train, strict=True) if not tr and i0 + n < prep.n]
     if len(starts) > max_windows:
@@ -53,6 +53,7 @@ def replay(ev: Evaluator, spec: ModelSpec, horizon_s: float = 2.0, max_windows: 
     for b, i0 in enumerate(starts):
         x0 = Xt[i0].copy()
         x0[S.DELTA_PED_INT] = INT[i0]
+        x0[S.A_S], x0[S.B_S] = FL[i0]
         X0[b] = x0
         XA0[b] = XA[i0]  # effect states as filtered along the recording
         UB[b] = U[i0 : i0 + n]

@@ -13,10 +13,10 @@ import numpy as np
 
 from heli_sitl.diagnose.catalog import Candidate, all_candidates
 from heli_sitl.diagnose.core import Evaluator, ModelSpec, Prepared, prepare
-from heli_sitl.diagnose.locate import Location, locate
+from heli_sitl.diagnose.locate import Location, locate, relocate
 from heli_sitl.diagnose.replay import Replays, replay
 from heli_sitl.diagnose.select import Fit, Selector, forward_select
-from heli_sitl.effects import EffectSet
+from heli_sitl.effects import CATALOG, EffectSet
 from heli_sitl.model.params import Vehicle
 from heli_sitl.recording import Recording, RecordingError
 
@@ -105,6 +105,11 @@ def diagnose(
     before = replay(ev, base, horizon_s)
     after = replay(ev, final, horizon_s) if selected else before
     res1 = ev.residuals(final.vehicle.p, final.vectors()) if selected else res0
+    if selected:
+        declared = tuple(
+            c for f in selected if f.candidate.kind == "effect" for c in CATALOG[f.candidate.target].channels
+        )
+        loc = relocate(ev, loc, res0, res1, model0, declared)
     return Diagnosis(prep, ev, base, final, loc, selected, rounds, before, after, res0, res1)
 
 

@@ -275,7 +275,8 @@ def along_recording(
     e0: np.ndarray,
     q: np.ndarray,
     int0: float,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    filter_flapping: bool = False,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Model rates at the recorded states (equation error), with the unrecorded states filtered.
 
     U (n, 4) are the (delayed) commands, held over each sample period: they drive the effect states.
@@ -284,13 +285,16 @@ def along_recording(
     X (n, 15) are recorded states; their yaw-gyro integrator (Eq 50, not recorded) and the effect
     states are integrated along the recording from ``int0`` and their equilibrium. Returns the
     model's state rates (n, 15), outputs (n, N_OUT), the filtered integrator (n,) and the filtered
-    effect states (n, N_XA).
+    effect states (n, N_XA). With ``filter_flapping`` the TPP angles a_s, b_s (Eqs 47-48, stable
+    first-order dynamics) are not taken from X (recordings without them) but integrated along the
+    recording as well. Also returned: the TPP angles used (n, 2).
     """
     n = X.shape[0]
     XD = np.empty((n, S.N_STATES))
     OUT = np.empty((n, S.N_OUT))
     INT = np.empty(n)
     XA = np.empty((n, Lq.N_XA))
+    FL = np.empty((n, 2))
     x = X[0].copy()
     x[S.DELTA_PED_INT] = int0
     xa = initial_effect_states(x, U[0], p, e0, q)
@@ -299,14 +303,21 @@ def along_recording(
     out = np.empty(S.N_OUT)
     work = np.empty(WORK_LEN)
     integ = int0
+    fa = 0.0
+    fb = 0.0
     for k in range(n):
         x[:] = X[k]
         x[S.DELTA_PED_INT] = integ
+        if filter_flapping:
+            x[S.A_S] = fa
+            x[S.B_S] = fb
         aug_derivatives(x, xa, Uh[k], p, e0, q, xd, ad, out, work)
         XD[k] = xd
         OUT[k] = out
         INT[k] = integ
         XA[k] = xa
+        FL[k, 0] = x[S.A_S]
+        FL[k, 1] = x[S.B_S]
         if k + 1 < n:
             h = t[k + 1] - t[k]
             # exponential update of lag-type states keeps the filter stable for any step
@@ -322,4 +333,7 @@ def along_recording(
                 else:
                     xa[i] += h * ad[i]
             integ += h * xd[S.DELTA_PED_INT]
-    return XD, OUT, INT, XA
+            if filter_flapping:
+                fa += h * xd[S.A_S]
+                fb += h * xd[S.B_S]
+    return XD, OUT, INT, XA, FL

@@ -1,0 +1,229 @@
+"""Proof of the mismatch diagnosis on recordings with concealed effects.
+
+Each recording is a closed-loop flight of the model (LQR on the base model's hover linearization,
+multisine excitation on all four inputs, seeded sensor noise and light turbulence) with one effect
+switched on at a plausible magnitude; the diagnosis is given the base model. Every recording is
+flown and diagnosed once per session.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from heli_sitl import cli
+from heli_sitl.diagnose.flight import FlightPlan, fly
+from heli_sitl.diagnose.run import diagnose
+from heli_sitl.effects import EffectSet
+from heli_sitl.model.params import load_vehicle
+from heli_sitl.recording import write_csv
+
+PLAN = FlightPlan(duration_s=60.0, turbulence_m_s=0.1)
+
+# effect -> (spec, main parameter, true value); magnitudes a real small helicopter could have
+CASES = {
+    "actuator_delay": (
+        [
+            {
+                "name": "actuator_delay",
+                "delta_lat_s": 0.04,
+                "delta_lon_s": 0.04,
+                "delta_col_s": 0.04,
+                "delta_ped_s": 0.04,
+            }
+        ],
+        "delta_lon_s",
+        0.04,
+    ),
+    "servo_lag": (
+        [{"name": "servo_lag", "tau_lat_s": 0.06, "tau_lon_s": 0.06, "tau_col_s": 0.06, "tau_ped_s": 0.06}],
+        "tau_lon_s",
+        0.06,
+    ),
+    "ground_effect": ([{"name": "ground_effect", "k_ge": 1.0}], "k_ge", 1.0),
+    "rotor_speed_droop": (
+        [{"name": "rotor_speed_droop", "K_gov_W": 4000.0, "J_rot_kgm2": 0.3}],
+        "K_gov_W",
+        4000.0,
+    ),
+    "flapback": ([{"name": "flapback", "k_mu_rad": 0.2}], "k_mu_rad", 0.2),
+    "wind": ([{"name": "wind", "wind_n_m_s": 2.5, "wind_e_m_s": -1.5}], "wind_n_m_s", 2.5),
+    "dynamic_inflow": ([{"name": "dynamic_inflow", "tau_lambda_s": 0.08}], "tau_lambda_s", 0.08),
+    "fuselage_moment": ([{"name": "fuselage_moment", "x_cp_m": -0.15, "z_cp_m": 0.05}], "x_cp_m", -0.15),
+    "inertia_product": ([{"name": "inertia_product", "J_xz_kgm2": 0.05}], "J_xz_kgm2", 0.05),
+    "cg_offset": ([{"name": "cg_offset", "dx_m": 0.02, "dy_m": 0.01}], "dx_m", 0.02),
+    "sensor_bias": (
+        [
+            {
+                "name": "sensor_bias",
+                "gyro_p_rad_s": 0.01,
+                "gyro_q_rad_s": -0.01,
+                "gyro_r_rad_s": 0.005,
+                "accel_x_m_s2": 0.1,
+                "accel_y_m_s2": -0.1,
+                "accel_z_m_s2": 0.2,
+            }
+        ],
+        "gyro_q_rad_s",
+        -0.01,
+    ),
+}
+
+
+@pytest.fixture(scope="session")
+def vehicle():
+    return load_vehicle()
+
+
+@pytest.fixture(scope="session")
+def diagnosed(vehicle):
+    """name -> Diagnosis, flown and diagnosed on first use."""
+    cache: dict = {}
+
+    def get(name: str):
+        if name not in cache:
+            if name == "clean":
+                rec = fly(vehicle, EffectSet(), PLAN, seed=11)
+            elif name == "mass":
+                rec = fly(vehicle.with_values(m=11.0), EffectSet(), PLAN, seed=12)
+            elif name == "two":
+                spec = CASES["actuator_delay"][0] + CASES["ground_effect"][0]
+                rec = fly(vehicle, EffectSet.from_spec(spec), PLAN, seed=13)
+            else:
+                rec = fly(
+                    vehicle, EffectSet.from_spec(CASES[name][0]), PLAN, seed=20 + list(CASES).index(name)
+                )
+            cache[name] = diagnose(rec, vehicle)
+        return cache[name]
+
+    return get
+
+
+@pytest.mark.parametrize("name", list(CASES))
+def test_concealed_effect_is_named_first_fitted_and_improves(diagnosed, name):
+    _spec, main, truth = CASES[name]
+    d = diagnosed(name)
+    out = d.as_json()
+    assert out["verdict"] == "missing physics found"
+    first = out["effects"][0]
+    assert first["name"] == name, [e["name"] for e in out["effects"]]
+    if name == "wind":  # the main quantity is the horizontal wind vector
+        est = np.array(
+            [first["parameters"].get("wind_n_m_s", 0.0), first["parameters"].get("wind_e_m_s", 0.0)]
+        )
+        assert np.linalg.norm(est - np.array([2.5, -1.5])) <= 0.25 * math.hypot(2.5, -1.5)
+    else:
+        assert first["parameters"][main] == pytest.approx(truth, rel=0.25)
+        assert first["uncertainty"][main] > 0
+    assert first["held_out_improvement"] >= 0.30
+    assert out["mismatch"], "the mismatch must be located"
+
+
+def test_clean_recording_gives_no_missing_physics(diagnosed):
+    out = diagnosed("clean").as_json()
+    assert out["verdict"] == "no missing physics found"
+    assert out["effects"] == [] and out["mismatch"] == []
+
+
+def test_wrong_mass_is_a_parameter_not_an_effect(diagnosed):
+    out = diagnosed("mass").as_json()
+    assert out["effects"][0]["name"] == "parameter:m"
+    assert out["effects"][0]["parameters"]["m"] == pytest.approx(11.0, rel=0.05)
+
+
+def test_two_effects_together_are_both_found(diagnosed):
+    out = diagnosed("two").as_json()
+    names = [e["name"] for e in out["effects"]]
+    assert set(names[:2]) == {"actuator_delay", "ground_effect"}, names
+    fit = {e["name"]: e["parameters"] for e in out["effects"]}
+    assert fit["actuator_delay"]["delta_lon_s"] == pytest.approx(0.04, rel=0.25)
+    assert fit["ground_effect"]["k_ge"] == pytest.approx(1.0, rel=0.25)
+
+
+def test_json_layout_is_the_documented_one(diagnosed):
+    out = diagnosed("actuator_delay").as_json()
+    assert list(out) == ["verdict", "mismatch", "effects", "fit"]
+    m = out["mismatch"][0]
+    assert list(m) == ["axis", "channels", "regime", "windows_s", "band_rad_s"]
+    assert list(out["effects"][0]) == ["name", "parameters", "uncertainty", "held_out_improvement"]
+    assert set(out["fit"]) == {"before", "after"}
+    before, after = out["fit"]["before"]["rms"], out["fit"]["after"]["rms"]
+    assert set(before) == set(after) >= {"u", "q"}
+    assert after["q"] < 0.5 * before["q"]  # held-out replays follow the recording much better
+    json.dumps(out)
+
+
+def test_delay_shows_as_phase_growing_with_frequency(diagnosed):
+    d = diagnosed("actuator_delay")
+    delays = [
+        a.phase_delay_s
+        for a in d.location.axes
+        if a.phase_delay_s is not None and a.axis in ("roll", "pitch")
+    ]
+    assert delays and all(0.02 < t < 0.08 for t in delays)
+
+
+def test_cli_report_and_fitted_vehicle(tmp_path, vehicle, capsys):
+    rec = fly(vehicle, EffectSet.from_spec(CASES["servo_lag"][0]), PLAN, seed=40)
+    path = tmp_path / "flight.csv"
+    write_csv(rec, path)
+    out_toml = tmp_path / "fitted.toml"
+    code = cli.main(
+        [
+            "diagnose",
+            str(path),
+            "--json",
+            "--quiet",
+            "--report",
+            str(tmp_path / "rep"),
+            "--write-vehicle",
+            str(out_toml),
+        ]
+    )
+    assert code == 0
+    res = json.loads(capsys.readouterr().out)
+    assert res["effects"][0]["name"] == "servo_lag"
+    html = (tmp_path / "rep" / "index.html").read_text()
+    for img in ("replays.png", "equation_error.png", "frequency.png", "regimes.png"):
+        assert img in html and (tmp_path / "rep" / img).stat().st_size > 1000
+    fitted = EffectSet.from_vehicle_file(out_toml)
+    assert fitted.names[0] == "servo_lag"
+    lag = fitted.effects[0].values
+    assert lag["tau_lon_s"] == pytest.approx(res["effects"][0]["parameters"]["tau_lon_s"])
+
+
+GOOD_HEADER = "time_s,delta_lat,delta_lon,delta_col,delta_ped,x_n,y_n,z_n,u,v,w,p,q,r,phi,theta,psi,a_s,b_s"
+
+
+def _rows(n: int, dt: float = 0.01, angle: float = 0.01) -> list[str]:
+    return [f"{k * dt:.3f}" + ",0" * 4 + ",0,0,-5" + ",0" * 6 + f",{angle},0,0,0,0" for k in range(n)]
+
+
+@pytest.mark.parametrize(
+    ("lines", "words"),
+    [
+        ([], "empty"),
+        (["time_s,delta_lat,x_n", "0,0,0"], "missing required column"),
+        ([GOOD_HEADER, *_rows(3), "0.030,0,0,0,nan" + ",0" * 14], "line 5, column 'delta_ped'"),
+        ([GOOD_HEADER, *_rows(5)[::-1]], "time not increasing"),
+        ([GOOD_HEADER, *_rows(2000)[:1000], *_rows(2000)[1500:]], "gap"),
+        ([GOOD_HEADER, *_rows(300)], "too short"),
+        ([GOOD_HEADER, *_rows(2000, angle=20.0)], "degrees"),
+    ],
+)
+def test_bad_recordings_exit_2_with_one_line(tmp_path, capsys, lines, words):
+    path = tmp_path / "bad.csv"
+    path.write_text("\n".join(lines) + ("\n" if lines else ""), encoding="utf-8")
+    assert cli.main(["diagnose", str(path), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and words in err[0], err
+
+
+def test_recording_too_short_for_the_windows_is_refused(tmp_path, capsys):
+    path = tmp_path / "short.csv"
+    path.write_text("\n".join([GOOD_HEADER, *_rows(1101)]) + "\n", encoding="utf-8")  # 11 s of hover
+    assert cli.main(["diagnose", str(path), "--quiet"]) == 2
+    assert "too short to judge" in capsys.readouterr().err

@@ -83,7 +83,7 @@ TABLE: tuple[Param, ...] = (
     Param("RTL_RETURN_ALT", 10.0, 1.0, 100.0, "m", "return height above home"),
     Param("RTL_DESCEND_ALT", 5.0, 1.0, 100.0, "m", "height to descend to over home before landing"),
     Param("NAV_ACC_RAD", 1.0, 0.1, 20.0, "m", "default waypoint acceptance radius"),
-    Param("COM_SPOOLUP_TIME", 6.0, 0.0, 30.0, "s", "rotor run-up time before lift-off"),
+    Param("COM_SPOOLUP_TIME", 8.5, 0.0, 30.0, "s", "rotor run-up before lift-off (the SITL governor: 8 s)"),
     Param("COM_DISARM_LAND", 1.0, 0.0, 20.0, "s", "time on the ground after touchdown before disarming"),
     Param("COM_ARM_EKF_POS", 1.5, 0.1, 5.0, "m", "pre-arm: position standard deviation limit"),
 )

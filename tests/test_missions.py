@@ -43,11 +43,13 @@ def test_mission_meets_expectations_and_baseline(plan):
         assert names.index(a) < names.index(b)
     assert names[-1] == "disarmed"
     t = {e["name"]: e["t"] for e in m["events"]}
-    assert t["takeoff"] - t["armed"] >= 6.0  # COM_SPOOLUP_TIME
+    assert t["takeoff"] - t["armed"] >= 8.0  # COM_SPOOLUP_TIME 8.5 s covers the 8 s governor run-up
     # lockstep: every sensor frame answered once, none re-sent, none answered twice
     s = m["sitl"]
     assert s["resends"] == 0
-    assert s["stale_answers"] <= 1  # the last frame may be answered as the processes stop
+    # frames the SITL sent while free-wheeling before the first answer (a slow start) are answered late
+    # and counted as stale; in lockstep none is
+    assert s["stale_answers"] <= s["freewheel_steps"] + 1
     assert s["frames_sent"] - s["lockstep_steps"] - s["freewheel_steps"] <= 2
 
 

@@ -227,3 +227,19 @@ def test_recording_too_short_for_the_windows_is_refused(tmp_path, capsys):
     path.write_text("\n".join([GOOD_HEADER, *_rows(1101)]) + "\n", encoding="utf-8")  # 11 s of hover
     assert cli.main(["diagnose", str(path), "--quiet"]) == 2
     assert "too short to judge" in capsys.readouterr().err
+
+
+def test_missing_tlog_is_one_line(tmp_path, capsys):
+    assert cli.main(["diagnose", str(tmp_path / "none.tlog"), "--states", "truth", "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no such file" in err[0]
+
+
+def test_recording_without_flapping_angles_is_still_diagnosed(vehicle):
+    """Telemetry logs carry no TPP angles: they are filtered along the recording instead."""
+    spec = CASES["actuator_delay"][0]
+    rec = fly(vehicle, EffectSet.from_spec(spec), PLAN, seed=41)
+    rec.states[:, 12:14] = np.nan
+    out = diagnose(rec, vehicle).as_json()
+    assert out["effects"][0]["name"] == "actuator_delay"
+    assert out["effects"][0]["parameters"]["delta_lon_s"] == pytest.approx(0.04, rel=0.25)

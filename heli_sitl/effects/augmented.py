@@ -320,6 +320,16 @@ def along_recording(
         FL[k, 1] = x[S.B_S]
         if k + 1 < n:
             h = t[k + 1] - t[k]
+            # Eq 50 integrated exactly for held commands (or the servo's exponential path), with the
+            # recorded yaw rate averaged over the step
+            tau_p = q[Lq.Q_TAU_PED]
+            u_p = U[k, S.DELTA_PED]
+            if tau_p > 0.0:
+                s_p = xa[Lq.XA_PED]
+                d_mean = u_p + (s_p - u_p) * (tau_p / h) * (1.0 - np.exp(-h / tau_p))
+            else:
+                d_mean = u_p
+            integ += h * (p[P.K_A] * min(max(d_mean, -1.0), 1.0) - 0.5 * (X[k, S.R] + X[k + 1, S.R]))
             # exponential update of lag-type states keeps the filter stable for any step
             for i in range(Lq.N_XA):
                 tau = 0.0
@@ -332,7 +342,6 @@ def along_recording(
                     xa[i] = target + (xa[i] - target) * np.exp(-h / tau)
                 else:
                     xa[i] += h * ad[i]
-            integ += h * xd[S.DELTA_PED_INT]
             if filter_flapping:
                 fa += h * xd[S.A_S]
                 fb += h * xd[S.B_S]

@@ -57,7 +57,7 @@ def _targets(args: argparse.Namespace) -> tuple[tuple[str, int], ...]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from heli_sitl.model.frames import geodetic_to_ned
+    from heli_sitl.model.frames import geodetic_to_ned, quat_to_euler
     from heli_sitl.model.params import load_vehicle
 
     ap = Autopilot(load_vehicle(args.vehicle))
@@ -114,8 +114,6 @@ def run(args: argparse.Namespace) -> int:
                     ap.gps(m.time_usec, m.lat * 1e-7, m.lon * 1e-7, m.alt * 1e-3, vel, m.fix_type)
                 elif mid == mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION and log is not None:
                     if ap.est.origin is not None:
-                        from heli_sitl.model.frames import quat_to_euler
-
                         n, e, d = geodetic_to_ned(m.lat * 1e-7, m.lon * 1e-7, m.alt * 1e-3, *ap.est.origin)
                         phi, theta, psi = quat_to_euler(np.asarray(m.attitude_quaternion))
                         log.truth[:] = (n, e, d, m.vx * 0.01, m.vy * 0.01, m.vz * 0.01, phi, theta, psi)

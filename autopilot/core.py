@@ -240,13 +240,7 @@ class Autopilot:
         if mode == Mode.OFFBOARD and self.t - self.offboard.t > 1.0:
             self._say(4, "Offboard denied: no setpoint")
             return DENIED, "no offboard setpoint"
-        if (
-            mode in (Mode.TAKEOFF, Mode.MISSION, Mode.OFFBOARD)
-            and not self.armed
-            and self.phase == Phase.DISARMED
-        ):
-            # PX4 selects the mode on the ground; the flight starts after arming
-            pass
+        # on the ground the mode is only selected (as in PX4): the flight starts after arming
         self._enter(mode)
         return ACCEPTED, ""
 
@@ -629,11 +623,11 @@ class Autopilot:
     def _start_item(self, it: M.Item) -> None:
         ms = self.mission
         P = self.params
-        start = (
-            self.ref_pos.copy() if ms.leg is not None or self.mode == Mode.MISSION else self.est.pos.copy()
-        )
-        if ms.leg is not None:
+        if ms.leg is not None:  # legs join: the next starts where the last one ended
             start = ms.leg.track.b.copy()
+        else:  # the first leg starts over the hold point, at the present height
+            start = self._hold_point.copy()
+            start[2] = self.est.pos[2]
         yaw = ms.leg.yaw if ms.leg is not None else self._hold_yaw
         if it.command == M.NAV_RETURN_TO_LAUNCH:
             ms.stage = "rtl"

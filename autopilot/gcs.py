@@ -24,7 +24,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from autopilot import mission as M
 from autopilot.core import ACCEPTED, DENIED, FAILED, FORCE_MAGIC, UNSUPPORTED, Autopilot
-from autopilot.modes import Mode, Phase, decode, mode_from
+from autopilot.modes import Mode, decode, mode_from
 
 SYSID, COMPID = 1, 1
 # telemetry period [s of simulated time]
@@ -281,8 +281,7 @@ class GcsLink:
         if getattr(m, "mission_type", 0) != 0:
             self.send(self.mav.mission_ack_encode(m.get_srcSystem(), m.get_srcComponent(), 3, m.mission_type))
             return
-        if self.ap.phase not in (Phase.DISARMED,) and self.ap.mode == Mode.MISSION:
-            pass  # PX4 accepts updates in flight; the new mission replaces the old at the ack
+        # as in PX4 an upload is accepted in flight too; the new mission replaces the old at the ack
         if m.count == 0:
             self.ap.set_mission([])
             self.send(self.mav.mission_ack_encode(m.get_srcSystem(), m.get_srcComponent(), 0, 0))

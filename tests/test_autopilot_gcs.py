@@ -172,17 +172,11 @@ def test_gcs_link_commands_mission_and_a_flight(link):
 
 def test_takeoff_offboard_setpoint_loss_and_rtl_commands(link):
     c = link
+    c.pump(lambda m: m.get_type() == "HEARTBEAT")
     end = time.monotonic() + 60
-    # NAV_TAKEOFF arms (after the pre-arm checks pass) and climbs to its altitude (param7 is AMSL, from
-    # the home altitude the vehicle reports, as a GCS computes it)
-    while True:
-        pos = c.pump(lambda m: m.get_type() == "GLOBAL_POSITION_INT")
-        home_amsl = (pos.alt - pos.relative_alt) * 1e-3
-        if (
-            c.command(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, home_amsl + 4.0)
-            == 0
-        ):
-            break
+    # NAV_TAKEOFF arms (after the pre-arm checks pass) and climbs; altitude NaN: MIS_TAKEOFF_ALT (5 m)
+    nan = math.nan
+    while c.command(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, nan, nan, nan, nan) != mavlink.MAV_RESULT_ACCEPTED:
         assert time.monotonic() < end
         time.sleep(0.1)
     c.pump(lambda m: m.get_type() == "HEARTBEAT" and m.custom_mode == (4 << 16) | (2 << 24))
@@ -190,7 +184,7 @@ def test_takeoff_offboard_setpoint_loss_and_rtl_commands(link):
     c.pump(lambda m: m.get_type() == "HEARTBEAT" and m.custom_mode == (4 << 16) | (3 << 24), 90.0)
     for _ in range(30):  # 3 s of Hold: at the takeoff altitude
         c.pump(lambda m: m.get_type() == "GLOBAL_POSITION_INT")
-    assert c.last["GLOBAL_POSITION_INT"].relative_alt == pytest.approx(4000, abs=300)
+    assert c.last["GLOBAL_POSITION_INT"].relative_alt == pytest.approx(5000, abs=300)
     # offboard needs a setpoint first
     assert c.command(mavlink.MAV_CMD_DO_SET_MODE, 1.0, 6.0, 0.0) == mavlink.MAV_RESULT_DENIED
     mask = 0b0000_1111_1100_0111  # velocity only (position, acceleration, yaw rate ignored)

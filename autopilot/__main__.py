@@ -51,7 +51,7 @@ def _targets(args: argparse.Namespace) -> tuple[tuple[str, int], ...]:
     for t in args.gcs_target:
         host, _, port = t.rpartition(":")
         if not host or not port.isdigit():
-            raise SystemExit(f"heli-autopilot: error: --gcs-target {t!r} is not HOST:PORT")
+            raise ValueError(f"--gcs-target {t!r} is not HOST:PORT")
         out.append((host, int(port)))
     return tuple(out)
 

@@ -83,9 +83,10 @@ class Autopilot:
         self.t_us = 0
         self.t_phase = 0.0
         self.home: np.ndarray | None = None  # NED of the take-off point
-        self.events: deque[Event] = deque()
-        self.status: deque[tuple[int, str]] = deque()  # (MAV_SEVERITY, text) for STATUSTEXT
-        self.reached: deque[int] = deque()
+        # queues the links drain; bounded, so a run without a GCS link or a log cannot grow them
+        self.events: deque[Event] = deque(maxlen=10000)
+        self.status: deque[tuple[int, str]] = deque(maxlen=100)  # (MAV_SEVERITY, text) for STATUSTEXT
+        self.reached: deque[int] = deque(maxlen=1000)
         self.mission = MissionState()
         self.offboard = Offboard()
         self.controls = np.zeros(5)

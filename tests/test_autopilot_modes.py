@@ -103,3 +103,21 @@ def test_track_kinematics():
     assert up.speed == pytest.approx(3.0)
     cross, along = tr.errors(np.array([50.0, 2.0, 0.0]))
     assert cross == pytest.approx(2.0) and along == pytest.approx(50.0 - tr.s)
+
+
+def test_autopilot_process_reports_bad_input_in_one_line():
+    import socket
+    import subprocess
+    import sys
+
+    with socket.socket() as s:  # a port nobody listens on
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    for args, text in (
+        (["--port", str(port), "--no-gcs", "--connect-timeout", "0.2"], "cannot connect to the SITL"),
+        (["--gcs-target", "nonsense"], "--gcs-target 'nonsense' is not HOST:PORT"),
+    ):
+        cmd = [sys.executable, "-m", "autopilot", *args]
+        r = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
+        assert r.returncode == 2
+        assert text in r.stderr and r.stderr.count("\n") == 1 and "Traceback" not in r.stderr

@@ -104,3 +104,20 @@ def test_timeout_fails_saying_why():
     r = _fly(ROOT / "missions" / "takeoff_land.plan", "--max-time", "5")
     assert r.returncode == 2
     assert "flight failed: timeout" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_mission_ending_in_the_air_is_landed_by_fly(tmp_path):
+    """No landing item: the mission ends in Hold, and fly lands it (NAV_LAND) as a GCS operator would."""
+    sys.path.insert(0, str(ROOT / "missions"))
+    import generate
+
+    from autopilot import mission as M
+
+    M.write_plan(
+        tmp_path / "up.plan", generate.items([generate.takeoff(3.0), generate.wp(5, 0, 3)]), generate.HOME
+    )
+    r = _fly(tmp_path / "up.plan")
+    assert r.returncode == 0, r.stderr
+    names = [e["name"] for e in json.loads(r.stdout)["events"]]
+    assert names.index("mission_done") < names.index("touchdown") < names.index("disarmed")
+    assert "LAND" in [e["detail"] for e in json.loads(r.stdout)["events"] if e["name"] == "mode"]

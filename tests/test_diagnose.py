@@ -243,3 +243,20 @@ def test_recording_without_flapping_angles_is_still_diagnosed(vehicle):
     out = diagnose(rec, vehicle).as_json()
     assert out["effects"][0]["name"] == "actuator_delay"
     assert out["effects"][0]["parameters"]["delta_lon_s"] == pytest.approx(0.04, rel=0.25)
+
+
+def test_windows_on_the_ground_or_with_the_rotor_stopped_are_left_out(vehicle):
+    from heli_sitl.diagnose.core import prepare
+
+    rec = fly(vehicle, EffectSet(), FlightPlan(duration_s=20.0, turbulence_m_s=0.1), seed=42)
+    n = len(rec)
+    h_ground = float(np.min(-rec.states[:, 2])) - 0.1
+    rec.states[: n // 4, 2] = -h_ground  # the first quarter resting on the skids
+    rec.extra["rotor_run"] = np.ones(n)
+    rec.extra["rotor_run"][-n // 4 :] = 0.0  # the last quarter with the rotor stopped
+    prep = prepare(rec)
+    starts = np.array([rec.time[i0] for i0, _ in prep.windows])
+    ends = np.array([rec.time[i1 - 1] for _, i1 in prep.windows])
+    assert starts.min() >= rec.time[n // 4] - 1.0
+    assert ends.max() <= rec.time[-n // 4] + 1.0
+    assert len(prep.windows) >= 8

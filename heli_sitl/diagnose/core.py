@@ -95,6 +95,21 @@ def smooth(Y: np.ndarray, sg_len: int) -> np.ndarray:
     return savgol_filter(Y, sg_len, 2, axis=0, mode="nearest")
 
 
+GROUND_BAND_M = 0.03  # a window whose height stays this close to the lowest height is on the ground
+
+
+def in_flight(rec: Recording, X: np.ndarray, i0: int, i1: int) -> bool:
+    """Is the helicopter flying during samples i0..i1? Not when the log says the rotor is not
+    running, nor when it sits at the lowest height of the recording (on its skids: ground reaction
+    forces are outside the model)."""
+    for key in ("rotor_run", "armed"):
+        if key in rec.extra and np.any(rec.extra[key][i0:i1] <= 0):
+            return False
+    h = -X[:, S.Z_N]
+    h_min = float(np.min(h))
+    return not (h_min < 1.0 and float(np.max(h[i0:i1])) - h_min < GROUND_BAND_M)
+
+
 def prepare(rec: Recording, window_s: float = 1.0, smooth_s: float = 0.2) -> Prepared:
     """Cut ``rec`` into alternating training / held-out windows and measure its rates."""
     t = rec.time
@@ -115,6 +130,7 @@ def prepare(rec: Recording, window_s: float = 1.0, smooth_s: float = 0.2) -> Pre
     wn = max(round(window_s / dt), 2 * sg)
     edges = list(range(sg, n - sg, wn))  # drop filter edges at both ends
     windows = [(a, min(a + wn, n - sg)) for a in edges if min(a + wn, n - sg) - a >= wn // 2]
+    windows = [w for w in windows if in_flight(rec, X, *w)]
     train = np.array([k % 2 == 0 for k in range(len(windows))])
     v_n, v_e, v_d = np.vectorize(body_to_ned)(
         X[:, S.U], X[:, S.V], X[:, S.W], X[:, S.PHI], X[:, S.THETA], X[:, S.PSI]

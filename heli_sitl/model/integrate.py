@@ -147,6 +147,25 @@ def _gather_rows(A: np.ndarray, start: int, n: int, out: np.ndarray) -> None:
         out[lane] = A[(start + lane) % A.shape[0]]
 
 
+@kernel
+def _lane_block(X: np.ndarray, P: np.ndarray, E: np.ndarray, nu: int, start: int, n: int) -> tuple:
+    """Buffers of one block of LANES trajectories, with rows start..start+n-1 of X, P, E gathered.
+
+    Returns (states, next states, inputs, parameters, exogenous rows, RK4 work, outputs, scratch).
+    """
+    nx = X.shape[1]
+    Xb = np.zeros((LANES, nx))
+    Pm = np.zeros((LANES, P.shape[1]))
+    Em = np.zeros((LANES, E.shape[1]))
+    _gather_rows(X, start, n, Xb)
+    _gather_rows(P, start, n, Pm)
+    _gather_rows(E, start, n, Em)
+    return (
+        Xb, np.zeros((LANES, nx)), np.zeros((LANES, nu)), Pm, Em, np.zeros((6, LANES, nx)),
+        np.zeros((LANES, S.N_OUT)), np.zeros((REC_ROWS, LANES)),
+    )  # fmt: skip
+
+
 @parallel_kernel
 def step_batch(
     X: np.ndarray, U: np.ndarray, P: np.ndarray, E: np.ndarray, dt: float, nsteps: int
@@ -156,24 +175,14 @@ def step_batch(
     P is (1 or B, N_PARAMS) and E is (1 or B, N_EXT). Returns the new states (B, 15). The
     trajectories are advanced LANES at a time, blocks in parallel threads.
     """
-    B, nx = X.shape
+    B = X.shape[0]
     Xn = np.empty_like(X)
     n_blocks = (B + LANES - 1) // LANES
     for blk in prange(n_blocks):
         start = blk * LANES
         n = min(LANES, B - start)
-        Xb = np.zeros((LANES, nx))
-        Xb_next = np.zeros((LANES, nx))
-        Ub = np.zeros((LANES, U.shape[1]))
-        Pm = np.zeros((LANES, P.shape[1]))
-        Em = np.zeros((LANES, E.shape[1]))
-        work = np.zeros((6, LANES, nx))
-        OUT = np.zeros((LANES, S.N_OUT))
-        rec = np.zeros((REC_ROWS, LANES))
-        _gather_rows(X, start, n, Xb)
+        Xb, Xb_next, Ub, Pm, Em, work, OUT, rec = _lane_block(X, P, E, U.shape[1], start, n)
         _gather_rows(U, start, n, Ub)
-        _gather_rows(P, start, n, Pm)
-        _gather_rows(E, start, n, Em)
         for _ in range(nsteps):
             rk4_lanes_into(Xb, Ub, Pm, Em, n, dt, Xb_next, work, OUT, rec)
             Xb, Xb_next = Xb_next, Xb
@@ -200,17 +209,7 @@ def simulate_batch(
     for blk in prange(n_blocks):
         start = blk * LANES
         n = min(LANES, B - start)
-        Xb = np.zeros((LANES, nx))
-        Xb_next = np.zeros((LANES, nx))
-        Ub = np.zeros((LANES, U.shape[2]))
-        Pm = np.zeros((LANES, P.shape[1]))
-        Em = np.zeros((LANES, E.shape[1]))
-        work = np.zeros((6, LANES, nx))
-        OUT = np.zeros((LANES, S.N_OUT))
-        rec = np.zeros((REC_ROWS, LANES))
-        _gather_rows(X0, start, n, Xb)
-        _gather_rows(P, start, n, Pm)
-        _gather_rows(E, start, n, Em)
+        Xb, Xb_next, Ub, Pm, Em, work, OUT, rec = _lane_block(X0, P, E, U.shape[2], start, n)
         for lane in range(n):
             Xs[start + lane, 0] = Xb[lane]
         for k in range(n_t):

@@ -28,7 +28,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--gcs-bind", type=int, default=18570, help="local UDP port of the GCS link (+ instance)")
     p.add_argument(
         "--gcs-target", action="append", default=None, metavar="HOST:PORT",
-        help="where to send telemetry (default 127.0.0.1:14550 + instance; repeatable)",
+        help="where to send telemetry (repeatable; default 127.0.0.1:14550 and :14540, + instance)",
     )  # fmt: skip
     p.add_argument("--no-gcs", action="store_true", help="no GCS link")
     p.add_argument(
@@ -46,7 +46,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
 
 def _targets(args: argparse.Namespace) -> tuple[tuple[str, int], ...]:
     if not args.gcs_target:
-        return (("127.0.0.1", 14550 + args.instance),)
+        return (("127.0.0.1", 14550 + args.instance), ("127.0.0.1", 14540 + args.instance))
     out = []
     for t in args.gcs_target:
         host, _, port = t.rpartition(":")

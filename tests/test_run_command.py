@@ -1,0 +1,86 @@
+"""``heli-sitl run`` as a real process: banner, a heartbeat on the GCS port, a clean stop on Ctrl-C."""
+
+from __future__ import annotations
+
+import os
+
+os.environ["MAVLINK20"] = "1"
+os.environ.setdefault("MAVLINK_DIALECT", "common")
+
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from pymavlink.dialects.v20 import common as mavlink
+
+
+def _children(pid: int) -> list[int]:
+    out: list[int] = []
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        out += [int(c) for c in (task / "children").read_text().split()]
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except FileNotFoundError:
+        return False
+    return stat.rsplit(")", 1)[1].split()[0] != "Z"
+
+
+def test_run_prints_how_to_connect_serves_the_gcs_port_and_stops_on_ctrl_c():
+    gcs = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    gcs.bind(("127.0.0.1", 14550))  # where a ground station listens
+    gcs.settimeout(0.5)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "heli_sitl", "run", "--speed", "max"],
+        stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
+    )  # fmt: skip
+    try:
+        banner = []
+        end = time.monotonic() + 90
+        while time.monotonic() < end:
+            line = proc.stdout.readline()
+            assert line, "heli-sitl run ended before its banner"
+            banner.append(line)
+            if "Ctrl-C" in line:
+                break
+        text = "".join(banner)
+        assert "UDP 14550" in text and "14540" in text
+        assert "heli_sitl/helion/state" in text
+        kids = _children(proc.pid)
+        assert len(kids) == 2 and all(_alive(k) for k in kids)
+        # a HEARTBEAT of the autopilot (helicopter, PX4) arrives on 14550 without asking
+        mav = mavlink.MAVLink(None)
+        hb = None
+        while hb is None and time.monotonic() < end:
+            try:
+                data, _ = gcs.recvfrom(65536)
+            except TimeoutError:
+                continue
+            for m in mav.parse_buffer(data) or []:
+                if m.get_type() == "HEARTBEAT":
+                    hb = m
+        assert hb is not None and hb.type == mavlink.MAV_TYPE_HELICOPTER
+        assert hb.autopilot == mavlink.MAV_AUTOPILOT_PX4
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=30) == 0
+        assert not any(_alive(k) for k in kids), "a child outlived heli-sitl run"
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        gcs.close()
+
+
+def test_run_refuses_a_bad_speed_with_one_line():
+    r = subprocess.run(
+        [sys.executable, "-m", "heli_sitl", "run", "--speed", "fast"],
+        capture_output=True, text=True, timeout=60,
+    )  # fmt: skip
+    assert r.returncode == 2
+    assert r.stderr.strip().count("\n") == 0 and "--speed" in r.stderr

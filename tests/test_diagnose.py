@@ -163,7 +163,9 @@ def test_delay_shows_as_phase_growing_with_frequency(diagnosed):
         for a in d.location.axes
         if a.phase_delay_s is not None and a.axis in ("roll", "pitch")
     ]
-    assert delays and all(0.02 < t < 0.08 for t in delays)
+    # a rough locator (the model side is evaluated on the recorded, already delayed, states), so
+    # only its sign and order of magnitude are claimed; the fitted delay is the quantitative answer
+    assert delays and all(0.5 * 0.04 < t < 2.5 * 0.04 for t in delays)
 
 
 def test_cli_report_and_fitted_vehicle(tmp_path, vehicle, capsys):

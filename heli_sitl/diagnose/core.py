@@ -180,8 +180,25 @@ class Evaluator:
             self.blocks[-2:] = [(a, self.blocks[-1][1])]
         # sensitivity of the channels to the unrecorded yaw-gyro integrator (a nuisance per window)
         vec = base.vectors()
-        m0 = self.model_channels(base.vehicle.p, vec, 0.0)
-        m1 = self.model_channels(base.vehicle.p, vec, 0.01)
+        # the integrator's value at the start: Gauss-Newton on one offset for the whole recording
+        self.int0 = 0.0
+        ok = self.window_id >= 0
+        for _ in range(3):
+            m0 = self.model_channels(base.vehicle.p, vec)
+            self.int0 += 0.01
+            m1 = self.model_channels(base.vehicle.p, vec)
+            self.int0 -= 0.01
+            s = ((m1 - m0) / 0.01)[ok]
+            r = (prep.Y - m0)[ok]
+            w = 1.0 / (np.std(r, axis=0) + 1e-9) ** 2
+            den = float(np.sum(w * s * s))
+            if den <= 0:
+                break
+            self.int0 += float(np.clip(np.sum(w * s * r) / den, -0.2, 0.2))
+        m0 = self.model_channels(base.vehicle.p, vec)
+        self.int0 += 0.01
+        m1 = self.model_channels(base.vehicle.p, vec)
+        self.int0 -= 0.01
         self.int_sens = (m1 - m0) / 0.01
         r0 = prep.Y - m0
         ok = self.window_id >= 0
@@ -189,7 +206,7 @@ class Evaluator:
             [1.4826 * np.median(np.abs(c[ok] - np.median(c[ok]))) + 1e-9 for c in r0.T]
         )  # robust residual scale of the base model, fixes the channel weights
 
-    def model_channels(self, p: np.ndarray, vec: Vectors, int0: float = 0.0) -> np.ndarray:
+    def model_channels(self, p: np.ndarray, vec: Vectors) -> np.ndarray:
         prep = self.prep
         # the commands are held over each sample period, so the centred rate at t_k sees, on average,
         # the command of t_k - dt/2 where it acts directly: half a sample of delay belongs to the
@@ -198,7 +215,7 @@ class Evaluator:
         Uh = delayed_inputs(prep.t, prep.U, vec.delay + 0.5 * prep.dt)
         X = prep.X.copy()
         X[:, S.P : S.R + 1] -= vec.bias[Lq.B_P : Lq.B_R + 1]
-        XD, OUT, _, _, _ = along_recording(X, U, Uh, prep.t, p, self.e0, vec.q, int0, not prep.flapping)
+        XD, OUT, _, _, _ = along_recording(X, U, Uh, prep.t, p, self.e0, vec.q, self.int0, not prep.flapping)
         cols = [XD[:, i] for i in self._state_idx]
         if prep.accel is not None:
             for i in range(3):

@@ -58,6 +58,7 @@ NOISE = {
     "delta_ped_int": 0.0,
 }
 ACCEL_NOISE = 0.05
+SETTLE_S = 3.0
 
 
 def lqr_gain(vehicle: Vehicle) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -115,7 +116,9 @@ def fly(vehicle: Vehicle, effects: EffectSet, plan: FlightPlan = FlightPlan(), s
     """Fly ``plan`` closed loop with ``effects`` switched on; the recording of what the sensors saw."""
     rng = np.random.default_rng(seed)
     K, x_trim, u_trim = lqr_gain(vehicle)
-    n = round(plan.duration_s / plan.dt)
+    # the recording starts after SETTLE_S of flight, as a recording of a real flight starts mid-air
+    n_settle = round(SETTLE_S / plan.dt)
+    n = round(plan.duration_s / plan.dt) + n_settle
     t = np.arange(n) * plan.dt
     exc = np.column_stack([_multisine(rng, t, a) for a in plan.excitation])
     rt = effects.runtime(vehicle, plan.dt, plan.substeps)
@@ -154,4 +157,4 @@ def fly(vehicle: Vehicle, effects: EffectSet, plan: FlightPlan = FlightPlan(), s
         e[S.WIND_N : S.WIND_D + 1] = gust
         if not np.all(np.isfinite(x)) or x[S.Z_N] > 0.0:
             raise RuntimeError(f"synthetic flight left the envelope at t = {t[k]:.2f} s")
-    return from_model(t, U, X, A)
+    return from_model(t[n_settle:] - t[n_settle], U[n_settle:], X[n_settle:], A[n_settle:])

@@ -110,6 +110,8 @@ def run(args: argparse.Namespace) -> int:
                     if log is not None:
                         log.row(ap)
                 elif mid == mavlink.MAVLINK_MSG_ID_HIL_GPS:
+                    if gcs is not None:
+                        gcs.gps_raw = m
                     vel = np.array([m.vn, m.ve, m.vd], dtype=float) * 0.01
                     ap.gps(m.time_usec, m.lat * 1e-7, m.lon * 1e-7, m.alt * 1e-3, vel, m.fix_type)
                 elif mid == mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION and log is not None:

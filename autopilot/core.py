@@ -100,6 +100,8 @@ class Autopilot:
         self.ref_pos = np.zeros(3)
         self.ref_vel = np.zeros(3)
         self.frames = 0
+        # simulated time [s] of the last sample of each sensor (GPS: of the last 3D fix), for health
+        self.sensor_t = {"imu": -1e9, "mag": -1e9, "baro": -1e9, "gps": -1e9}
         self._warm_up()
 
     def _warm_up(self) -> None:
@@ -127,6 +129,7 @@ class Autopilot:
         """A GPS fix (lat/lon [deg], alt [m MSL], velocity NED [m/s]) valid at ``t_valid_us``."""
         if fix < 3:
             return
+        self.sensor_t["gps"] = self.t
         if self.est.origin is None:
             self.est.origin = (lat, lon, alt)
         ned = np.array(geodetic_to_ned(lat, lon, alt, *self.est.origin))
@@ -142,10 +145,13 @@ class Autopilot:
         self.frames += 1
         est = self.est
         est.imu(self.t, gyro, accel)
+        self.sensor_t["imu"] = self.t
         if baro_alt is not None:
             est.baro(baro_alt)
+            self.sensor_t["baro"] = self.t
         if mag is not None:
             est.mag(mag)
+            self.sensor_t["mag"] = self.t
         self._gyro = gyro
         self._decide(dt)
         return self.controls
@@ -238,7 +244,7 @@ class Autopilot:
         if mode == Mode.MISSION and not self.mission.items:
             self._say(4, "Mission mode denied: no mission")
             return DENIED, "no mission"
-        if mode == Mode.OFFBOARD and self.t - self.offboard.t > 1.0:
+        if mode == Mode.OFFBOARD and self.t - self.offboard.t > self.params["COM_OF_LOSS_T"]:
             self._say(4, "Offboard denied: no setpoint")
             return DENIED, "no offboard setpoint"
         # on the ground the mode is only selected (as in PX4): the flight starts after arming
@@ -282,6 +288,38 @@ class Autopilot:
             if res[0] != ACCEPTED:
                 return res
         self._enter(Mode.MISSION)
+        return ACCEPTED, ""
+
+    def mission_set_current(self, seq: int) -> tuple[int, str]:
+        """Make item ``seq`` the next to fly (MISSION_SET_CURRENT, DO_SET_MISSION_CURRENT)."""
+        if not 0 <= seq < len(self.mission.items):
+            return DENIED, "item out of range"
+        self.mission.current = seq
+        self.mission.leg = None
+        self.mission.stage = "idle"
+        return ACCEPTED, ""
+
+    def change_speed(self, speed: float) -> tuple[int, str]:
+        """DO_CHANGE_SPEED: the horizontal speed of missions and returns [m/s]."""
+        if not math.isfinite(speed) or speed < 0:
+            return ACCEPTED, ""  # -1 or NaN: unchanged
+        if speed == 0 or speed > self.params["MPC_XY_VEL_MAX"]:
+            return DENIED, f"speed {speed:g} m/s out of range"
+        self.mission.speed = float(speed)
+        return ACCEPTED, ""
+
+    def reposition(self, ned: np.ndarray, yaw: float | None) -> tuple[int, str]:
+        """DO_REPOSITION: hold at ``ned`` (NED of the origin) [m], heading ``yaw`` [rad] when given."""
+        if not self.armed or self.phase != Phase.FLYING:
+            return DENIED, "not flying"
+        if not np.all(np.isfinite(ned)) or float(self.home[2] - ned[2]) < 1.0:
+            return DENIED, "position out of range"
+        if float(np.hypot(*(ned[:2] - self.est.pos[:2]))) > 2000.0:
+            return DENIED, "position too far"
+        self._enter(Mode.HOLD)
+        self._hold_point = np.asarray(ned, dtype=float).copy()
+        if yaw is not None and math.isfinite(yaw):
+            self._hold_yaw = float(yaw)
         return ACCEPTED, ""
 
     def set_mission(self, items: list[M.Item]) -> None:
@@ -539,7 +577,7 @@ class Autopilot:
 
     def _offboard_setpoint(self) -> None:
         ob = self.offboard
-        if self.t - ob.t > 1.0:
+        if self.t - ob.t > self.params["COM_OF_LOSS_T"]:
             self._say(4, "Offboard setpoint lost: Hold")
             self._enter(Mode.HOLD)
             self._put(self._hold_point, np.zeros(3), self._hold_yaw)

@@ -1,7 +1,8 @@
-"""The GCS link over UDP: heartbeat, commands, mission upload, position and attitude telemetry.
+"""The GCS link over UDP: telemetry streams, commands, missions, parameters (docs/gcs.md).
 
 Binds to loopback (``127.0.0.1:18570 + instance`` by default, PX4's SITL GCS port), sends to
-``127.0.0.1:14550`` and to whoever has talked to it. System id 1, component id 1 (the autopilot),
+``127.0.0.1:14550`` (ground stations) and ``127.0.0.1:14540`` (APIs) and to whoever has talked to it,
+so several ground stations are served at once. System id 1, component id 1 (the autopilot),
 MAV_TYPE_HELICOPTER, MAV_AUTOPILOT_PX4. Telemetry rates are in simulated time: the link is polled
 once per sensor frame with the simulated time; what it sends follows the flight at any simulation
 speed (the wall clock bounds only the optional heartbeat synchronisation wait, ``sync``).
@@ -25,11 +26,41 @@ from pymavlink.dialects.v20 import common as mavlink
 from autopilot import mission as M
 from autopilot.core import ACCEPTED, DENIED, FAILED, FORCE_MAGIC, UNSUPPORTED, Autopilot
 from autopilot.modes import Mode, decode, mode_from
+from autopilot.params import BY_NAME, TABLE, ParamError
 
 SYSID, COMPID = 1, 1
-# telemetry period [s of simulated time]
-RATES = {"heartbeat": 1.0, "position": 0.1, "attitude": 0.1, "ext_state": 1.0, "mission_current": 1.0}
+# telemetry streams: name -> (MAVLink message id, default period [s of simulated time]; 0 = on request)
+STREAMS: dict[str, tuple[int, float]] = {
+    "heartbeat": (0, 1.0),
+    "sys_status": (1, 1.0),
+    "gps_raw": (24, 0.2),
+    "attitude": (30, 0.1),
+    "attitude_quaternion": (31, 0.1),
+    "local_position": (32, 0.1),
+    "global_position": (33, 0.1),
+    "mission_current": (42, 1.0),
+    "vfr_hud": (74, 0.25),
+    "battery": (147, 1.0),
+    "autopilot_version": (148, 0.0),
+    "home": (242, 1.0),
+    "ext_state": (245, 1.0),
+}
+BY_ID = {mid: name for name, (mid, _) in STREAMS.items()}
 UPLOAD_TIMEOUT = 5.0  # s (simulated) without an item before an upload is abandoned
+SENSOR_TIMEOUT = 1.0  # s (simulated) without a sample before a sensor is reported unhealthy
+# SYS_STATUS sensor bits this vehicle has: gyro, accel, mag, baro, GPS; and the pre-arm bit
+S_GYRO, S_ACCEL, S_MAG, S_BARO, S_GPS = 1, 2, 4, 8, 32
+S_PREARM = 0x10000000
+SENSORS = {"imu": S_GYRO | S_ACCEL, "mag": S_MAG, "baro": S_BARO, "gps": S_GPS}
+CAPABILITIES = (
+    mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+    | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+    | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+    | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+    | mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+)  # fmt: skip
+PARAM_REAL32 = mavlink.MAV_PARAM_TYPE_REAL32
+NAMES = [p.name for p in TABLE]
 
 
 class GcsLink:
@@ -50,7 +81,10 @@ class GcsLink:
         self.mav = mavlink.MAVLink(None, srcSystem=SYSID, srcComponent=COMPID)
         self.mav.robust_parsing = True
         self._parsers: dict[tuple[str, int], mavlink.MAVLink] = {}
-        self._due = dict.fromkeys(RATES, 0.0)
+        self.period = {name: per for name, (_, per) in STREAMS.items()}
+        self._due = dict.fromkeys(STREAMS, 0.0)
+        self._after_ack: list[str] = []
+        self.gps_raw = None  # the last HIL_GPS (fix, accuracy, satellites) for GPS_RAW_INT
         self._upload: dict | None = None
         self._last_current = -1
         self.received = 0
@@ -89,23 +123,113 @@ class GcsLink:
             )
         )
 
-    def _position(self) -> None:
+    def _t_ms(self) -> int:
+        return int(self.ap.t * 1000) & 0xFFFFFFFF
+
+    def _global_position(self) -> None:
         ap = self.ap
-        if not ap.est.initialised:
+        if not ap.est.initialised or ap.est.origin is None:
             return
-        t_ms = int(ap.t * 1000) & 0xFFFFFFFF
-        p, v = ap.est.pos, ap.est.vel
+        v = ap.est.vel
         lat, lon, alt = ap.geodetic()
         _, _, psi = ap.est.euler()
         hdg = round(math.degrees(psi) % 360.0 * 100) % 36000
         self.send(
             self.mav.global_position_int_encode(
-                t_ms, round(lat * 1e7), round(lon * 1e7), round(alt * 1000),
+                self._t_ms(), round(lat * 1e7), round(lon * 1e7), round(alt * 1000),
                 round(ap.height() * 1000), round(v[0] * 100), round(v[1] * 100),
                 round(v[2] * 100), hdg,
             )
         )  # fmt: skip
-        self.send(self.mav.local_position_ned_encode(t_ms, *(float(x) for x in p), *(float(x) for x in v)))
+
+    def _local_position(self) -> None:
+        ap = self.ap
+        if not ap.est.initialised:
+            return
+        p, v = ap.est.pos, ap.est.vel
+        self.send(
+            self.mav.local_position_ned_encode(self._t_ms(), *(float(x) for x in p), *(float(x) for x in v))
+        )
+
+    def _attitude_quaternion(self) -> None:
+        ap = self.ap
+        if not ap.est.initialised:
+            return
+        rates = ap._gyro - ap.est.gyro_bias if hasattr(ap, "_gyro") else np.zeros(3)
+        q = [float(x) for x in ap.est.q]  # w, x, y, z: body to NED
+        self.send(self.mav.attitude_quaternion_encode(self._t_ms(), *q, *(float(r) for r in rates)))
+
+    def sensor_bits(self) -> tuple[int, int, int]:
+        """SYS_STATUS (present, enabled, health): a sensor is healthy while its samples arrive."""
+        ap = self.ap
+        present = S_GYRO | S_ACCEL | S_MAG | S_BARO | S_GPS
+        health = 0
+        for name, bits in SENSORS.items():
+            if ap.t - ap.sensor_t[name] <= SENSOR_TIMEOUT:
+                health |= bits
+        if not ap.prearm():
+            health |= S_PREARM
+        return present | S_PREARM, present | S_PREARM, health
+
+    def _sys_status(self) -> None:
+        present, enabled, health = self.sensor_bits()
+        # no battery is modelled: voltage, current and remaining are "unknown" as MAVLink spells it
+        self.send(self.mav.sys_status_encode(present, enabled, health, 0, 0xFFFF, -1, -1, 0, 0, 0, 0, 0, 0))
+
+    def _gps_raw(self) -> None:
+        g = self.gps_raw
+        if g is None:
+            return
+        self.send(
+            self.mav.gps_raw_int_encode(
+                g.time_usec, g.fix_type, g.lat, g.lon, g.alt, g.eph, g.epv, g.vel, g.cog,
+                g.satellites_visible,
+            )
+        )  # fmt: skip
+
+    def _vfr_hud(self) -> None:
+        ap = self.ap
+        if not ap.est.initialised:
+            return
+        v = ap.est.vel
+        _, _, psi = ap.est.euler()
+        gs = float(math.hypot(v[0], v[1]))
+        # no airspeed sensor: airspeed 0; throttle: main-rotor thrust from the collective, 50 % = hover
+        col0 = ap.ctl.col0
+        thrust = (col0 - float(ap.controls[2])) / (col0 - ap.col_hover) if ap.armed else 0.0
+        throttle = round(50.0 * thrust)
+        alt = ap.geodetic()[2]
+        hdg = round(math.degrees(psi)) % 360
+        self.send(self.mav.vfr_hud_encode(0.0, gs, hdg, max(0, min(100, throttle)), alt, -float(v[2])))
+
+    def _battery(self) -> None:
+        # an engine-driven helicopter: the avionics battery is not modelled, so every value is unknown
+        self.send(
+            self.mav.battery_status_encode(
+                0, mavlink.MAV_BATTERY_FUNCTION_AVIONICS, mavlink.MAV_BATTERY_TYPE_UNKNOWN, 0x7FFF,
+                [0xFFFF] * 10, -1, -1, -1, -1,
+            )
+        )  # fmt: skip
+
+    def _home(self) -> None:
+        ap = self.ap
+        h = ap.home_geodetic()
+        if h is None:
+            return
+        hn = ap.home if ap.home is not None else ap.est.pos
+        self.send(
+            self.mav.home_position_encode(
+                round(h[0] * 1e7), round(h[1] * 1e7), round(h[2] * 1000), *(float(x) for x in hn),
+                [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0,
+            )
+        )  # fmt: skip
+
+    def _autopilot_version(self) -> None:
+        self.send(
+            self.mav.autopilot_version_encode(
+                CAPABILITIES, 0x01000000, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 1, [0] * 18,
+            )
+        )  # fmt: skip
 
     def _attitude(self) -> None:
         ap = self.ap
@@ -130,8 +254,8 @@ class GcsLink:
         state = 0 if total == 0 else (5 if ms.stage == "done" else (2 if self.ap.mode == Mode.MISSION else 4))
         self.send(self.mav.mission_current_encode(min(ms.current, max(total - 1, 0)), total, state, 0))
 
-    def _ack(self, command: int, result: int, addr=None) -> None:
-        self.send(self.mav.command_ack_encode(command, result, 0, 0, 0, 0))
+    def _ack(self, command: int, result: int, src: tuple[int, int] = (0, 0)) -> None:
+        self.send(self.mav.command_ack_encode(command, result, 0, 0, *src))
 
     # --- the per-frame poll ------------------------------------------------------------------------
     def _receive(self) -> int:
@@ -188,8 +312,8 @@ class GcsLink:
         ap = self.ap
         t = ap.t
         beat = False
-        for name, period in RATES.items():
-            if t >= self._due[name]:
+        for name, period in self.period.items():
+            if period > 0 and t >= self._due[name]:
                 self._due[name] = t + period
                 getattr(self, "_" + name)()
                 beat = beat or name == "heartbeat"
@@ -222,60 +346,218 @@ class GcsLink:
         self.send(self.mav.statustext_encode(severity, text.encode()[:50], 0, 0))
 
     # --- incoming ----------------------------------------------------------------------------------
+    def _for_us(self, m) -> bool:
+        ts = getattr(m, "target_system", 0)
+        tc = getattr(m, "target_component", 0)
+        return ts in (0, SYSID) and tc in (0, COMPID)
+
     def _handle(self, m) -> None:
         kind = m.get_type()
+        if kind == "TIMESYNC":
+            if m.tc1 == 0:  # a request: answer with our clock (simulated time) [ns]
+                self.send(self.mav.timesync_encode(int(self.ap.t * 1e9), m.ts1))
+            return
+        if kind == "HEARTBEAT" or not self._for_us(m):
+            return
+        src = (m.get_srcSystem(), m.get_srcComponent())
         if kind in ("COMMAND_LONG", "COMMAND_INT"):
-            if m.target_system not in (0, SYSID):
-                return
             self._command(m, kind == "COMMAND_INT")
         elif kind == "MISSION_COUNT":
             self._mission_count(m)
         elif kind == "MISSION_ITEM_INT":
             self._mission_item(m)
         elif kind == "MISSION_REQUEST_LIST":
-            self.send(self.mav.mission_count_encode(255, 0, len(self.ap.mission.items), 0))
+            n = len(self.ap.mission.items) if m.mission_type == 0 else 0  # no fence, no rally points
+            self.send(self.mav.mission_count_encode(*src, n, m.mission_type))
+        elif kind in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
+            self._mission_send_item(m, src)
         elif kind == "MISSION_CLEAR_ALL":
-            self.ap.set_mission([])
-            self.send(self.mav.mission_ack_encode(255, 0, mavlink.MAV_MISSION_ACCEPTED, 0))
+            if m.mission_type == 0:
+                self.ap.set_mission([])
+            self.send(self.mav.mission_ack_encode(*src, mavlink.MAV_MISSION_ACCEPTED, m.mission_type))
+        elif kind == "MISSION_SET_CURRENT":
+            result, why = self.ap.mission_set_current(m.seq)
+            if result != ACCEPTED:
+                self._statustext(4, f"Set current denied: {why}")
+            self._mission_current()
         elif kind == "SET_POSITION_TARGET_LOCAL_NED":
             self._offboard(m)
+        elif kind == "PARAM_REQUEST_LIST":
+            for i in range(len(NAMES)):
+                self._param_value(i)
+        elif kind == "PARAM_REQUEST_READ":
+            self._param_read(m)
+        elif kind == "PARAM_SET":
+            self._param_set(m)
+
+    # --- parameters --------------------------------------------------------------------------------
+    def _param_value(self, i: int) -> None:
+        name = NAMES[i]
+        self.send(
+            self.mav.param_value_encode(name.encode(), self.ap.params[name], PARAM_REAL32, len(NAMES), i)
+        )
+
+    @staticmethod
+    def _param_name(raw) -> str:
+        if isinstance(raw, bytes):
+            raw = raw.decode("ascii", "replace")
+        return raw.split("\x00", 1)[0]
+
+    def _param_read(self, m) -> None:
+        name = self._param_name(m.param_id)
+        if m.param_index >= 0:
+            if m.param_index < len(NAMES):
+                self._param_value(m.param_index)
+            return
+        if name in NAMES:
+            self._param_value(NAMES.index(name))
+        else:
+            self._statustext(4, f"Unknown parameter {name}"[:50])
+
+    def _param_set(self, m) -> None:
+        """PARAM_SET: range-checked; the PARAM_VALUE echo carries the value in force (old one if refused)."""
+        name = self._param_name(m.param_id)
+        if name not in NAMES:
+            self._statustext(4, f"Unknown parameter {name}"[:50])
+            return
+        try:
+            self.ap.params.set(name, float(m.param_value))
+        except ParamError as exc:
+            self._statustext(4, f"Param refused: {exc}"[:50])
+        self._param_value(NAMES.index(name))
+
+    # --- mission download --------------------------------------------------------------------------
+    def _mission_send_item(self, m, src) -> None:
+        if m.mission_type != 0:
+            self.send(self.mav.mission_ack_encode(*src, mavlink.MAV_MISSION_UNSUPPORTED, m.mission_type))
+            return
+        items = self.ap.mission.items
+        if not 0 <= m.seq < len(items):
+            self.send(self.mav.mission_ack_encode(*src, mavlink.MAV_MISSION_INVALID_SEQUENCE, 0))
+            return
+        it = items[m.seq]
+        self.send(
+            self.mav.mission_item_int_encode(
+                *src, it.seq, it.frame, it.command, int(m.seq == self.ap.mission.current),
+                int(it.autocontinue), *it.params, round(it.lat * 1e7), round(it.lon * 1e7), it.alt, 0,
+            )
+        )  # fmt: skip
 
     def _command(self, m, is_int: bool) -> None:
+        """One COMMAND_LONG or COMMAND_INT: always answered with a COMMAND_ACK (NaN: unchanged)."""
+        cmd = m.command
+        try:
+            result, why = self._run_command(m, is_int)
+        except (ValueError, OverflowError) as exc:  # absurd parameters (e.g. inf where an int goes)
+            result, why = DENIED, str(exc)
+        if result not in (ACCEPTED, UNSUPPORTED) and why and cmd != mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
+            self._statustext(4, f"Command {cmd} denied: {why}")
+        self._ack(cmd, result, (m.get_srcSystem(), m.get_srcComponent()))
+        while self._after_ack:
+            getattr(self, "_" + self._after_ack.pop(0))()
+
+    def _position_param(self, m, is_int: bool) -> tuple[float, float, float]:
+        """(lat, lon [deg], alt [m]) of params 5-7: degE7 integers in COMMAND_INT."""
+        if is_int:
+            return m.x * 1e-7, m.y * 1e-7, m.z
+        return m.param5, m.param6, m.param7
+
+    def _run_command(self, m, is_int: bool) -> tuple[int, str]:
         ap = self.ap
         cmd = m.command
         p = [m.param1, m.param2, m.param3, m.param4]
-        result, why = UNSUPPORTED, ""
         if cmd == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
             force = int(p[1]) == FORCE_MAGIC if math.isfinite(p[1]) else False
             if p[0] == 1.0:
-                result, why = ap.arm(force)
-            elif p[0] == 0.0:
-                result, why = ap.disarm(force)
-            else:
-                result = DENIED
-        elif cmd == mavlink.MAV_CMD_NAV_TAKEOFF:
+                return ap.arm(force)
+            if p[0] == 0.0:
+                return ap.disarm(force)
+            return DENIED, "param1 must be 0 or 1"
+        if cmd == mavlink.MAV_CMD_NAV_TAKEOFF:
             alt = m.z if is_int else m.param7
             rel = None
             if math.isfinite(alt) and ap.est.origin is not None:
                 home = ap.home_geodetic()
                 rel = alt - home[2] if home else None
-            result, why = ap.takeoff(rel)
-        elif cmd == mavlink.MAV_CMD_NAV_LAND:
-            result, why = ap.land()
-        elif cmd == mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH:
-            result, why = ap.rtl()
-        elif cmd == mavlink.MAV_CMD_DO_SET_MODE:
-            if not all(math.isfinite(v) for v in p[:3]):
-                result = DENIED
-            else:
-                mode = mode_from(int(p[1]), int(p[2]))
-                result, why = (UNSUPPORTED, "mode") if mode is None else ap.set_mode(mode)
-        elif cmd == mavlink.MAV_CMD_MISSION_START:
+            if rel is not None and rel > BY_NAME["MIS_TAKEOFF_ALT"].hi:
+                return DENIED, f"takeoff altitude {rel:.0f} m above home out of range"
+            return ap.takeoff(rel)
+        if cmd == mavlink.MAV_CMD_NAV_LAND:
+            return ap.land()
+        if cmd == mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            return ap.rtl()
+        if cmd == mavlink.MAV_CMD_DO_SET_MODE:
+            if not math.isfinite(p[1]):  # main mode NaN: unchanged
+                return ACCEPTED, ""
+            sub = int(p[2]) if math.isfinite(p[2]) else decode(int(ap.mode))[1]
+            mode = mode_from(int(p[1]), sub)
+            return (UNSUPPORTED, "mode") if mode is None else ap.set_mode(mode)
+        if cmd == mavlink.MAV_CMD_MISSION_START:
             first = int(p[0]) if math.isfinite(p[0]) else 0
-            result, why = ap.mission_start(first)
-        if result not in (ACCEPTED, UNSUPPORTED) and why and cmd != mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
-            self._statustext(4, f"Command {cmd} denied: {why}")
-        self._ack(cmd, result)
+            return ap.mission_start(first)
+        if cmd == mavlink.MAV_CMD_DO_SET_MISSION_CURRENT:
+            return ap.mission_set_current(int(p[0])) if math.isfinite(p[0]) else (ACCEPTED, "")
+        if cmd == mavlink.MAV_CMD_DO_CHANGE_SPEED:
+            return ap.change_speed(p[1])
+        if cmd == mavlink.MAV_CMD_DO_REPOSITION:
+            return self._reposition(m, is_int)
+        if cmd == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
+            return self._set_interval(p[0], p[1])
+        if cmd == mavlink.MAV_CMD_REQUEST_MESSAGE:
+            return self._request(p[0])
+        if cmd == mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            self._after_ack.append("autopilot_version")
+            return ACCEPTED, ""
+        return UNSUPPORTED, ""
+
+    def _reposition(self, m, is_int: bool) -> tuple[int, str]:
+        ap = self.ap
+        if ap.est.origin is None:
+            return DENIED, "no position"
+        lat, lon, alt = self._position_param(m, is_int)
+        cur = ap.geodetic()
+        lat = lat if math.isfinite(lat) and not (is_int and m.x == 0) else cur[0]
+        lon = lon if math.isfinite(lon) and not (is_int and m.y == 0) else cur[1]
+        alt = alt if math.isfinite(alt) else cur[2]
+        if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0):
+            return DENIED, "latitude/longitude out of range"
+        from heli_sitl.model.frames import geodetic_to_ned
+
+        ned = np.array(geodetic_to_ned(lat, lon, alt, *ap.est.origin))
+        yaw = math.radians(m.param4) if math.isfinite(m.param4) else None
+        if math.isfinite(m.param1) and m.param1 > 0:
+            res = ap.change_speed(m.param1)
+            if res[0] != ACCEPTED:
+                return res
+        return ap.reposition(ned, yaw)
+
+    def _set_interval(self, msg_id: float, interval_us: float) -> tuple[int, str]:
+        """MAV_CMD_SET_MESSAGE_INTERVAL: -1 off, 0 default, else the period [us of simulated time]."""
+        if not (math.isfinite(msg_id) and math.isfinite(interval_us)):
+            return DENIED, "NaN message id or interval"
+        name = BY_ID.get(int(msg_id))
+        if name is None:
+            return DENIED, f"message {int(msg_id)} not streamed"
+        if interval_us == -1:
+            self.period[name] = 0.0
+        elif interval_us == 0:
+            self.period[name] = STREAMS[name][1]
+        elif interval_us < 1000 or interval_us > 60e6:  # 1 kHz .. once a minute
+            return DENIED, "interval out of range"
+        else:
+            self.period[name] = interval_us * 1e-6
+        self._due[name] = self.ap.t
+        return ACCEPTED, ""
+
+    def _request(self, msg_id: float) -> tuple[int, str]:
+        """MAV_CMD_REQUEST_MESSAGE: one message now."""
+        if not math.isfinite(msg_id):
+            return DENIED, "NaN message id"
+        name = BY_ID.get(int(msg_id))
+        if name is None:
+            return DENIED, f"message {int(msg_id)} not available"
+        self._after_ack.append(name)  # sent after the COMMAND_ACK, as the protocol orders them
+        return ACCEPTED, ""
 
     def _mission_count(self, m) -> None:
         if getattr(m, "mission_type", 0) != 0:

@@ -86,6 +86,7 @@ TABLE: tuple[Param, ...] = (
     Param("COM_SPOOLUP_TIME", 8.5, 0.0, 30.0, "s", "rotor run-up before lift-off (the SITL governor: 8 s)"),
     Param("COM_DISARM_LAND", 1.0, 0.0, 20.0, "s", "time on the ground after touchdown before disarming"),
     Param("COM_ARM_EKF_POS", 1.5, 0.1, 5.0, "m", "pre-arm: position standard deviation limit"),
+    Param("COM_OF_LOSS_T", 1.0, 0.1, 60.0, "s", "offboard setpoint loss timeout (then Hold)"),
 )
 
 INDEX: dict[str, int] = {p.name: i for i, p in enumerate(TABLE)}

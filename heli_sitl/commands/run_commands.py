@@ -33,6 +33,10 @@ def add_parser(sub: Any, name: str) -> None:
         "--gcs-target", action="append", metavar="HOST:PORT",
         help="one more ground-station endpoint to send telemetry to (repeatable)",
     )  # fmt: skip
+    p.add_argument("--vehicle-id", help="zenoh key segment: heli_sitl/<ID>/state (default helion[-N])")
+    p.add_argument(
+        "--zenoh-connect", action="append", metavar="ENDPOINT", help="zenoh endpoint to connect to"
+    )
     p.add_argument("--no-zenoh", action="store_true", help="do not publish the state on zenoh")
     p.set_defaults(func=run)
 
@@ -134,6 +138,10 @@ def run(args: Any) -> int:
             sitl_cmd += [f"--{opt}", str(getattr(args, opt))]
     if args.no_zenoh:
         sitl_cmd.append("--no-zenoh")
+    if args.vehicle_id:
+        sitl_cmd += ["--vehicle-id", args.vehicle_id]
+    for endpoint in args.zenoh_connect or []:
+        sitl_cmd += ["--zenoh-connect", endpoint]
     ap_cmd = [sys.executable, "-m", "autopilot", "--port", str(SITL_PORT), "--instance", str(n)]
     targets = [f"127.0.0.1:{GCS_PORT + n}", f"127.0.0.1:{API_PORT + n}", *(args.gcs_target or [])]
     for t in targets:

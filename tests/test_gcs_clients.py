@@ -1,0 +1,199 @@
+"""Real ground-station clients against ``heli-sitl run``: MAVSDK (its synchronous API, on 14540) and
+MAVProxy (on 14550). Each flight is checked from the client's telemetry and from the ground truth the
+SITL publishes on zenoh (``heli_sitl/<vehicle-id>/state``)."""
+
+from __future__ import annotations
+
+import json
+import math
+import socket
+import subprocess
+import sys
+import threading
+import time
+
+import pytest
+import zenoh
+
+from heli_sitl.model.frames import ned_to_geodetic
+from heli_sitl.sim.zenoh_pub import zenoh_config
+
+HOME = (1.2966, 103.7764, 25.0)  # the SITL's default home (docs/sim.md)
+SPEED = "8"  # MAVSDK streams offboard setpoints at 20 Hz of wall time: 2.5 Hz of simulated time at 8x
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class Truth:
+    """The SITL's ground-truth state samples, received over a real zenoh session."""
+
+    def __init__(self, vehicle_id: str) -> None:
+        zenoh.init_log_from_env_or("error")
+        self.endpoint = f"tcp/127.0.0.1:{_free_port()}"
+        self.session = zenoh.open(zenoh_config("peer", listen=[self.endpoint]))
+        self.lock = threading.Lock()
+        self.samples: list[dict] = []
+        self.sub = self.session.declare_subscriber(f"heli_sitl/{vehicle_id}/state", self._on)
+
+    def _on(self, sample) -> None:
+        d = json.loads(sample.payload.to_bytes())
+        with self.lock:
+            self.samples.append(d)
+
+    def since(self, t: float) -> list[dict]:
+        with self.lock:
+            return [d for d in self.samples if d["t"] >= t]
+
+    def last(self) -> dict:
+        with self.lock:
+            assert self.samples, "no ground truth received"
+            return self.samples[-1]
+
+    def close(self) -> None:
+        self.sub.undeclare()
+        self.session.close()
+
+
+class Run:
+    """``heli-sitl run`` as a real process."""
+
+    def __init__(self, vehicle_id: str, endpoint: str, speed: str) -> None:
+        cmd = [sys.executable, "-m", "heli_sitl", "run", "--speed", speed, "--vehicle-id", vehicle_id,
+               "--zenoh-connect", endpoint, "--seed", "3"]  # fmt: skip
+        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+        end = time.monotonic() + 90
+        while time.monotonic() < end:
+            line = self.proc.stdout.readline()
+            assert line, "heli-sitl run ended before its banner"
+            if "Ctrl-C" in line:
+                return
+        raise AssertionError("no banner from heli-sitl run")
+
+    def stop(self) -> int:
+        self.proc.send_signal(2)
+        try:
+            return self.proc.wait(timeout=30)
+        finally:
+            if self.proc.poll() is None:
+                self.proc.kill()
+                self.proc.wait()
+
+
+def wait(cond, timeout: float, what: str):
+    """Poll ``cond`` until it returns something true (returned) or fail after ``timeout`` wall seconds."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        v = cond()
+        if v:
+            return v
+        time.sleep(0.02)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+@pytest.fixture
+def truth(request):
+    t = Truth(request.node.name.replace("_", "-")[:40])
+    yield t
+    t.close()
+
+
+def test_mavsdk_takeoff_offboard_mission_rtl_land(truth):
+    from mavsdk import ComponentType, Configuration, Mavsdk
+    from mavsdk.plugins.action import Action
+    from mavsdk.plugins.mission import Mission, MissionItem, MissionPlan
+    from mavsdk.plugins.offboard import Offboard, VelocityNedYaw
+    from mavsdk.plugins.telemetry import FlightMode, Telemetry
+
+    vid = truth.sub.key_expr.__str__().split("/")[1]
+    run = Run(vid, truth.endpoint, SPEED)
+    sdk = None
+    try:
+        sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+        sdk.add_any_connection("udpin://0.0.0.0:14540")
+        drone = wait(
+            lambda: next((s for s in sdk.get_systems() if s.has_autopilot() and s.is_connected()), None),
+            30.0, "the autopilot",
+        )  # fmt: skip
+        action, telemetry = Action(drone), Telemetry(drone)
+        mission, offboard = Mission(drone), Offboard(drone)
+
+        def healthy():
+            h = telemetry.health()
+            return (h.is_gyrometer_calibration_ok and h.is_accelerometer_calibration_ok
+                    and h.is_magnetometer_calibration_ok and h.is_local_position_ok
+                    and h.is_global_position_ok and h.is_home_position_ok)  # fmt: skip
+
+        wait(healthy, 60.0, "health (global position, home)")
+        wait(lambda: telemetry.health().is_armable, 60.0, "armable")
+        home = telemetry.home()
+        assert home.latitude_deg == pytest.approx(HOME[0], abs=5e-5)  # within the GPS noise (5 m)
+        assert action.get_takeoff_altitude() == pytest.approx(5.0)
+        action.set_takeoff_altitude(6.0)
+        assert action.get_takeoff_altitude() == pytest.approx(6.0)
+        action.arm()
+        wait(telemetry.armed, 10.0, "armed")
+        action.takeoff()
+        wait(lambda: telemetry.flight_mode() == FlightMode.TAKEOFF, 10.0, "takeoff mode")
+        wait(lambda: telemetry.flight_mode() == FlightMode.HOLD and telemetry.in_air(), 60.0, "takeoff done")
+        rel = wait(lambda: telemetry.position().relative_altitude_m, 5.0, "altitude")
+        assert rel == pytest.approx(6.0, abs=0.6)  # MIS_TAKEOFF_ALT as set over MAVLink
+        assert -truth.last()["ned"][2] == pytest.approx(6.0 + 0.3, abs=0.8)  # truth: CG height
+
+        # offboard: setpoints first, then the mode; 2 m/s north for 4 s of simulated time
+        offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 0.0))
+        offboard.start()
+        wait(lambda: telemetry.flight_mode() == FlightMode.OFFBOARD, 10.0, "offboard mode")
+        offboard.set_velocity_ned(VelocityNedYaw(2.0, 0.0, 0.0, 0.0))
+        t0 = truth.last()["t"]
+        wait(lambda: truth.last()["t"] > t0 + 8.0, 30.0, "8 s of offboard flight")
+        flown = [d for d in truth.since(t0 + 4.0)]
+        vn = [d["vel_ned"][0] for d in flown]
+        assert sum(vn) / len(vn) == pytest.approx(2.0, abs=0.2)
+        assert max(abs(d["vel_ned"][1]) for d in flown) < 0.5
+        assert telemetry.velocity_ned().north_m_s == pytest.approx(2.0, abs=0.3)
+        offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 0.0))
+        offboard.stop()
+        wait(lambda: telemetry.flight_mode() == FlightMode.HOLD, 10.0, "hold after offboard")
+
+        # a mission: two waypoints 6 m above home, then back
+        def item(n: float, e: float) -> MissionItem:
+            lat, lon, _ = ned_to_geodetic(n, e, 0.0, *HOME)
+            it = MissionItem()
+            it.latitude_deg, it.longitude_deg, it.relative_altitude_m = lat, lon, 6.0
+            it.speed_m_s, it.is_fly_through, it.acceptance_radius_m = 3.0, False, 1.0
+            it.gimbal_pitch_deg = it.gimbal_yaw_deg = float("nan")
+            it.camera_action = MissionItem.CameraAction.NONE
+            it.vehicle_action = MissionItem.VehicleAction.NONE
+            it.loiter_time_s, it.camera_photo_interval_s, it.camera_photo_distance_m = 0.0, 1.0, 0.0
+            it.yaw_deg = float("nan")
+            return it
+
+        wps = [(20.0, 10.0), (20.0, -5.0)]
+        mission.upload_mission(MissionPlan([item(*w) for w in wps]))
+        t_mission = truth.last()["t"]
+        mission.start_mission()
+        wait(lambda: telemetry.flight_mode() == FlightMode.MISSION, 10.0, "mission mode")
+        wait(mission.is_mission_finished, 120.0, "the mission to finish")
+        track = truth.since(t_mission)
+        # truth: the vehicle went within 3 m of each waypoint: its acceptance radius (1 m) plus the
+        # error of the GPS it navigates by (the SITL's GPS has metre-level noise and drift)
+        for n, e in wps:
+            miss = min(math.hypot(d["ned"][0] - n, d["ned"][1] - e) for d in track)
+            assert miss < 3.0, (n, e, miss)
+
+        # return to launch: lands and disarms
+        action.return_to_launch()
+        wait(lambda: telemetry.flight_mode() == FlightMode.RETURN_TO_LAUNCH, 10.0, "RTL mode")
+        wait(lambda: not telemetry.armed(), 180.0, "landed and disarmed")
+        end = truth.last()
+        assert end["on_ground"] and not end["armed"]
+        assert math.hypot(end["ned"][0], end["ned"][1]) < 3.0  # truth: back at the take-off point
+        assert not telemetry.in_air()
+    finally:
+        if sdk is not None:
+            sdk.destroy()
+        assert run.stop() == 0

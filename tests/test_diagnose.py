@@ -195,6 +195,9 @@ def test_cli_report_and_fitted_vehicle(tmp_path, vehicle, capsys):
     assert fitted.names[0] == "servo_lag"
     lag = fitted.effects[0].values
     assert lag["tau_lon_s"] == pytest.approx(res["effects"][0]["parameters"]["tau_lon_s"])
+    # the fitted model explains the recording: diagnosed against it, nothing is missing any more
+    again = diagnose(rec, load_vehicle(out_toml), fitted)
+    assert again.as_json()["verdict"] == "no missing physics found"
 
 
 GOOD_HEADER = "time_s,delta_lat,delta_lon,delta_col,delta_ped,x_n,y_n,z_n,u,v,w,p,q,r,phi,theta,psi,a_s,b_s"

@@ -53,6 +53,11 @@ class Truth:
             assert self.samples, "no ground truth received"
             return self.samples[-1]
 
+    def disarmed(self) -> dict | None:
+        """The last sample when it says disarmed, else None."""
+        d = self.last()
+        return None if d["armed"] else d
+
     def close(self) -> None:
         self.sub.undeclare()
         self.session.close()
@@ -189,11 +194,63 @@ def test_mavsdk_takeoff_offboard_mission_rtl_land(truth):
         action.return_to_launch()
         wait(lambda: telemetry.flight_mode() == FlightMode.RETURN_TO_LAUNCH, 10.0, "RTL mode")
         wait(lambda: not telemetry.armed(), 180.0, "landed and disarmed")
-        end = truth.last()
-        assert end["on_ground"] and not end["armed"]
-        assert math.hypot(end["ned"][0], end["ned"][1]) < 3.0  # truth: back at the take-off point
+        end = wait(truth.disarmed, 10.0, "truth: disarmed")
+        assert end["on_ground"]
+        assert math.hypot(end["ned"][0], end["ned"][1]) < 5.0  # truth: home, within the GPS drift
         assert not telemetry.in_air()
     finally:
         if sdk is not None:
             sdk.destroy()
+        assert run.stop() == 0
+
+
+def test_mavproxy_lists_and_sets_a_parameter_arms_takes_off_and_changes_mode(truth, tmp_path):
+    import pexpect
+
+    from autopilot.params import TABLE
+
+    vid = truth.sub.key_expr.__str__().split("/")[1]
+    run = Run(vid, truth.endpoint, SPEED)
+    mp = None
+    try:
+        mp = pexpect.spawn(
+            "mavproxy.py", ["--master=udpin:127.0.0.1:14550", f"--state-basedir={tmp_path}",
+                            "--default-modules=param,mode,arm,cmdlong"],
+            cwd=str(tmp_path), encoding="utf-8", timeout=60,
+        )  # fmt: skip
+        mp.expect("Detected vehicle 1:1")
+        mp.sendline("param fetch")
+        mp.expect(r"Received (\d+) parameters")
+        assert int(mp.match.group(1)) == len(TABLE)
+        mp.sendline("param set MIS_TAKEOFF_ALT 7")
+        mp.sendline("param show MIS_TAKEOFF_ALT")
+        mp.expect(r"MIS_TAKEOFF_ALT\s+7\.0")
+        # arm as soon as the pre-arm checks pass (the estimator converges in the first seconds)
+        end = time.monotonic() + 60
+        while True:
+            mp.sendline("arm throttle")
+            if mp.expect(["COMPONENT_ARM_DISARM: ACCEPTED", "COMPONENT_ARM_DISARM: DENIED"]) == 0:
+                break
+            assert time.monotonic() < end, "arming refused for a minute"
+            mp.expect(["AP: ", pexpect.TIMEOUT], timeout=1.0)  # the next status line, the reason
+        mp.sendline("takeoff 7")  # MAVProxy's altitude is AMSL for PX4: below home, so MIS_TAKEOFF_ALT
+        mp.expect("NAV_TAKEOFF: ACCEPTED")
+        mp.expect("AP: Mode TAKEOFF")
+        mp.expect("AP: Mode HOLD", timeout=90)  # the climb is over
+        mp.sendline("status GLOBAL_POSITION_INT")
+        mp.expect(r"relative_alt : (-?\d+)")
+        assert int(mp.match.group(1)) == pytest.approx(7000, abs=600)
+        assert -truth.last()["ned"][2] == pytest.approx(7.0 + 0.3, abs=0.8)  # truth: the set parameter
+        # a mode change: AUTO.RTL (MAVProxy 1.8.75 fails on PX4 mode names, so DO_SET_MODE by number)
+        mp.sendline("long DO_SET_MODE 1 4 5")
+        mp.expect("DO_SET_MODE: ACCEPTED")
+        mp.expect("AP: Mode RTL")
+        mp.expect(r"AP: Disarmed \(landed\)", timeout=180)
+        end_state = wait(truth.disarmed, 10.0, "truth: disarmed")
+        assert end_state["on_ground"]
+        assert math.hypot(end_state["ned"][0], end_state["ned"][1]) < 5.0  # home, within the GPS drift
+    finally:
+        if mp is not None:
+            mp.sendline("exit")
+            mp.close(force=True)
         assert run.stop() == 0

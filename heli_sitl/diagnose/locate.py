@@ -234,19 +234,16 @@ def relocate(
     declared: tuple[str, ...] = (),
 ) -> Location:
     """The location once a model explains part of the mismatch: the black-box mismatch channels
-    plus the channels the fitted model significantly improves (else the improved ones among the
-    ``declared`` channels of the selected effects); regimes and windows from the explained error
+    plus the channels the fitted model significantly improves and the ``declared`` channels of the
+    selected effects whose held-out error fell by 5%; regimes and windows from the explained error
     (res0^2 - res1^2, where it lives)."""
     extra = [c for c in explained_channels(ev, res0, res1) if c not in loc.mismatch_channels]
-    if not extra and not loc.mismatch_channels:
-        ok = ev.prep.mask(False)
-        extra = [
-            c
-            for c in declared
-            if c in ev.prep.channels
-            and np.sum(res1[ok, ev.prep.channels.index(c)] ** 2)
-            < np.sum(res0[ok, ev.prep.channels.index(c)] ** 2)
-        ]
+    ok = ev.prep.mask(False)
+    for c in declared:  # where a selected effect acts and has lowered the held-out error by 5%
+        if c in ev.prep.channels and c not in extra and c not in loc.mismatch_channels:
+            j = ev.prep.channels.index(c)
+            if np.sum(res1[ok, j] ** 2) <= 0.95 * np.sum(res0[ok, j] ** 2):
+                extra.append(c)
     chans = [c for c in ev.prep.channels if c in loc.mismatch_channels or c in extra]
     explained = np.maximum(res0**2 - res1**2, 0.0)
     return Location(loc.r2, loc.p, chans, _axes(ev, chans, explained, model, explained))

@@ -32,6 +32,10 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     )  # fmt: skip
     p.add_argument("--no-gcs", action="store_true", help="no GCS link")
     p.add_argument(
+        "--signing-key", metavar="HEX",
+        help="MAVLink 2 signing key (64 hex digits): unsigned or wrongly signed GCS messages are ignored",
+    )  # fmt: skip
+    p.add_argument(
         "--gcs-sync", action="store_true",
         help="for scripts: each heartbeat waits for the GCS heartbeat (commands land at fixed sim times)",
     )  # fmt: skip
@@ -66,7 +70,15 @@ def run(args: argparse.Namespace) -> int:
         from autopilot.gcs import GcsLink
 
         bind_port = args.gcs_bind + args.instance if args.gcs_bind else 0
-        gcs = GcsLink(ap, bind=("127.0.0.1", bind_port), targets=_targets(args), sync=args.gcs_sync)
+        key = None
+        if args.signing_key is not None:
+            try:
+                key = bytes.fromhex(args.signing_key)
+            except ValueError:
+                raise ValueError("--signing-key must be 64 hex digits") from None
+        gcs = GcsLink(
+            ap, bind=("127.0.0.1", bind_port), targets=_targets(args), sync=args.gcs_sync, signing_key=key
+        )
     log = FlightLog(args.log) if args.log else None
     link = SimLink(args.host, args.port + args.instance, connect_timeout=args.connect_timeout)
     if args.log_truth:
@@ -122,6 +134,11 @@ def run(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:
         pass
     finally:
+        if gcs is not None:
+            print(
+                f"heli-autopilot: GCS link: {gcs.received} messages handled, {gcs.rejected} rejected "
+                "(unsigned or wrongly signed)", flush=True,
+            )  # fmt: skip
         if log is not None:
             log.close()
         link.close()

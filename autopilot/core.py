@@ -102,6 +102,9 @@ class Autopilot:
         self.frames = 0
         # simulated time [s] of the last sample of each sensor (GPS: of the last 3D fix), for health
         self.sensor_t = {"imu": -1e9, "mag": -1e9, "baro": -1e9, "gps": -1e9}
+        self.failsafe = ""  # "", "gcs" (link lost: Hold, then RTL), "gps" (no fix: level, descend)
+        self._failsafe_t = 0.0
+        self.gcs_lost = False
         self._warm_up()
 
     def _warm_up(self) -> None:
@@ -322,6 +325,46 @@ class Autopilot:
             self._hold_yaw = float(yaw)
         return ACCEPTED, ""
 
+    def gcs_link(self, lost: bool) -> None:
+        """The GCS link says a ground station stopped (``lost``) or resumed sending heartbeats."""
+        if lost == self.gcs_lost:
+            return
+        self.gcs_lost = lost
+        if not lost:
+            self._say(6, "GCS link regained")
+            if self.failsafe == "gcs":
+                self.failsafe = ""
+            return
+        if self.armed and self.phase == Phase.FLYING and self.mode not in (Mode.RTL, Mode.LAND):
+            self.failsafe = "gcs"
+            self._failsafe_t = self.t
+            self._say(3, "Failsafe: GCS link lost, Hold")
+            self._event("failsafe", "gcs")
+            self._enter(Mode.HOLD)
+        else:
+            self._say(4, "GCS link lost")
+
+    def _check_failsafes(self) -> None:
+        """Per frame in flight: the GCS link-loss RTL timer and the GPS-loss descent."""
+        P = self.params
+        if self.failsafe == "gcs" and self.t - self._failsafe_t >= P["HELI_DLL_RTL_T"]:
+            self.failsafe = ""
+            self._say(3, "Failsafe: GCS link still lost, RTL")
+            self._enter(Mode.RTL)
+        gps_lost = self.t - self.sensor_t["gps"] > P["COM_POS_FS_DELAY"]
+        if gps_lost and self.failsafe != "gps" and self.phase == Phase.FLYING:
+            self.failsafe = "gps"
+            self._failsafe_t = self.t
+            self._hold_yaw = self.est.euler()[2]
+            self._say(2, "Failsafe: GPS lost, level and descend")
+            self._event("failsafe", "gps")
+        elif self.failsafe == "gps" and not gps_lost:
+            self.failsafe = ""
+            self._say(4, "GPS regained: Hold")
+            self._enter(Mode.HOLD)
+            if self.mode == Mode.HOLD:  # already in Hold: hold where the fix is now
+                self._hold_point = self.est.pos.copy()
+
     def set_mission(self, items: list[M.Item]) -> None:
         """Replace the mission (already checked item by item)."""
         for it in items:
@@ -348,6 +391,7 @@ class Autopilot:
 
     def _disarm(self, why: str) -> None:
         self.armed = False
+        self.failsafe = ""
         self._set_phase(Phase.DISARMED)
         self.ctl.reset()
         self._event("disarmed", why)
@@ -379,7 +423,7 @@ class Autopilot:
         self._say(6, f"Mode {mode_name(mode)}")
 
     def _landing(self) -> bool:
-        if self.mode == Mode.LAND:
+        if self.mode == Mode.LAND or self.failsafe == "gps":
             return True
         if self.mode == Mode.RTL and self._rtl_stage == "land":
             return True
@@ -431,6 +475,8 @@ class Autopilot:
         # LIFTOFF and FLYING: the cascade runs
         sp = self.ctl.sp
         sp[C.SP_INTEGRATE] = 2.0 if self.phase == Phase.FLYING else 1.0
+        if self.phase == Phase.FLYING:
+            self._check_failsafes()
         self._setpoint(dt)
         if self.phase == Phase.LIFTOFF and self.height() > 0.4:
             self._set_phase(Phase.FLYING)
@@ -501,6 +547,12 @@ class Autopilot:
 
     def _setpoint(self, dt: float) -> None:
         mode = self.mode
+        if self.failsafe == "gps" and self.phase == Phase.FLYING:
+            # no position fix: zero horizontal velocity on the inertial estimate (level attitude),
+            # a slow descent on the barometer, whatever the mode; touchdown then disarms
+            v = np.array([0.0, 0.0, self.params["MPC_LAND_SPEED"]])
+            self._put(self.est.pos, v, self._hold_yaw, pos_xy=False, pos_z=False)
+            return
         if self.phase == Phase.LIFTOFF:
             # climb-rate ramp in ground contact: the vertical loop lifts the vehicle off
             a_up = self.params["MPC_ACC_UP_MAX"]

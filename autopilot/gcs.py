@@ -47,6 +47,9 @@ STREAMS: dict[str, tuple[int, float]] = {
 }
 BY_ID = {mid: name for name, (mid, _) in STREAMS.items()}
 UPLOAD_TIMEOUT = 5.0  # s (simulated) without an item before an upload is abandoned
+# a GCS link is lost after COM_DL_LOSS_T of simulated time AND this many wall seconds without a GCS
+# heartbeat: ground stations beat at 1 Hz of wall time, which is far apart in simulated time at --speed max
+LINK_LOSS_WALL_S = 3.0
 SENSOR_TIMEOUT = 1.0  # s (simulated) without a sample before a sensor is reported unhealthy
 # SYS_STATUS sensor bits this vehicle has: gyro, accel, mag, baro, GPS; and the pre-arm bit
 S_GYRO, S_ACCEL, S_MAG, S_BARO, S_GPS = 1, 2, 4, 8, 32
@@ -69,7 +72,7 @@ class GcsLink:
     def __init__(
         self, ap: Autopilot, bind: tuple[str, int] = ("127.0.0.1", 18570),
         targets: tuple[tuple[str, int], ...] = (("127.0.0.1", 14550),), sync: bool = False,
-        sync_timeout: float = 2.0,
+        sync_timeout: float = 2.0, signing_key: bytes | None = None,
     ) -> None:  # fmt: skip
         self.ap = ap
         self.sync = sync
@@ -80,10 +83,21 @@ class GcsLink:
         self.targets: list[tuple[str, int]] = list(targets)
         self.mav = mavlink.MAVLink(None, srcSystem=SYSID, srcComponent=COMPID)
         self.mav.robust_parsing = True
+        self.key = signing_key
+        self.rejected = 0  # GCS messages ignored: unsigned or wrongly signed (with a key configured)
+        if signing_key is not None:
+            if len(signing_key) != 32:
+                raise ValueError("the MAVLink 2 signing key must be 32 bytes (64 hex digits)")
+            self.mav.signing.secret_key = signing_key
+            self.mav.signing.sign_outgoing = True
+            # MAVLink 2 signing timestamps: 10 us units since 2015-01-01 (a wall-clock reading, as the
+            # protocol asks, so a restarted autopilot never repeats one)
+            self.mav.signing.timestamp = int((time.time() - 1420070400) * 1e5)
         self._parsers: dict[tuple[str, int], mavlink.MAVLink] = {}
         self.period = {name: per for name, (_, per) in STREAMS.items()}
         self._due = dict.fromkeys(STREAMS, 0.0)
         self._after_ack: list[str] = []
+        self._gcs_beat: tuple[float, float] | None = None  # (simulated, wall) time of the last GCS beat
         self.gps_raw = None  # the last HIL_GPS (fix, accuracy, satellites) for GPS_RAW_INT
         self._upload: dict | None = None
         self._last_current = -1
@@ -274,15 +288,24 @@ class GcsLink:
             if parser is None:
                 parser = mavlink.MAVLink(None, srcSystem=SYSID, srcComponent=COMPID)
                 parser.robust_parsing = True
+                if self.key is not None:
+                    parser.signing.secret_key = self.key
+                    parser.signing.allow_unsigned_callback = lambda mav, msg_id: False
                 self._parsers[addr] = parser
             try:
                 msgs = parser.parse_buffer(data) or []
             except mavlink.MAVError:
                 msgs = []
             for m in msgs:
+                if m.get_type() == "BAD_DATA":
+                    if self.key is not None and "signature" in str(getattr(m, "reason", "")):
+                        self.rejected += 1
+                    continue
                 self.received += 1
                 if m.get_type() == "HEARTBEAT" and m.type == mavlink.MAV_TYPE_GCS:
                     beats += 1
+                    self._gcs_beat = (self.ap.t, time.monotonic())
+                    self.ap.gcs_link(lost=False)
                 try:
                     self._handle(m)
                 except (ValueError, TypeError, OverflowError) as exc:
@@ -317,6 +340,10 @@ class GcsLink:
                 self._due[name] = t + period
                 getattr(self, "_" + name)()
                 beat = beat or name == "heartbeat"
+        hb = self._gcs_beat
+        if hb is not None and not ap.gcs_lost and t - hb[0] > ap.params["COM_DL_LOSS_T"]:
+            if time.monotonic() - hb[1] > LINK_LOSS_WALL_S:
+                ap.gcs_link(lost=True)
         self._flush()
         if beat and self.sync:
             self._wait_for_gcs()

@@ -87,6 +87,9 @@ TABLE: tuple[Param, ...] = (
     Param("COM_DISARM_LAND", 1.0, 0.0, 20.0, "s", "time on the ground after touchdown before disarming"),
     Param("COM_ARM_EKF_POS", 1.5, 0.1, 5.0, "m", "pre-arm: position standard deviation limit"),
     Param("COM_OF_LOSS_T", 1.0, 0.1, 60.0, "s", "offboard setpoint loss timeout (then Hold)"),
+    Param("COM_DL_LOSS_T", 10.0, 1.0, 300.0, "s", "GCS heartbeat loss timeout (then Hold)"),
+    Param("HELI_DLL_RTL_T", 10.0, 0.0, 300.0, "s", "Hold time after a GCS link loss before RTL"),
+    Param("COM_POS_FS_DELAY", 1.0, 0.2, 10.0, "s", "GPS fix loss timeout (then level and descend)"),
 )
 
 INDEX: dict[str, int] = {p.name: i for i, p in enumerate(TABLE)}

@@ -33,6 +33,7 @@ def add_parser(sub: Any, name: str) -> None:
         "--gcs-target", action="append", metavar="HOST:PORT",
         help="one more ground-station endpoint to send telemetry to (repeatable)",
     )  # fmt: skip
+    p.add_argument("--signing-key", metavar="HEX", help="MAVLink 2 signing key of the GCS link (64 hex)")
     p.add_argument("--vehicle-id", help="zenoh key segment: heli_sitl/<ID>/state (default helion[-N])")
     p.add_argument(
         "--zenoh-connect", action="append", metavar="ENDPOINT", help="zenoh endpoint to connect to"
@@ -148,6 +149,8 @@ def run(args: Any) -> int:
         ap_cmd += ["--gcs-target", t]
     if args.vehicle:
         ap_cmd += ["--vehicle", args.vehicle]
+    if args.signing_key:
+        ap_cmd += ["--signing-key", args.signing_key]
 
     stopping = threading.Event()
 

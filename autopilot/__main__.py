@@ -95,7 +95,10 @@ def run(args: argparse.Namespace) -> int:
             except SimLinkError:
                 # the SITL went away: wait for it and resume
                 link.close()
+                ap.sim_link(lost=True)
+                print("heli-autopilot: SITL link lost; reconnecting", flush=True)
                 link = SimLink(args.host, args.port + args.instance, connect_timeout=args.connect_timeout)
+                ap.sim_link(lost=False)
                 if args.log_truth:
                     link.set_message_interval(mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, 20000)
                 continue

@@ -325,6 +325,12 @@ class Autopilot:
             self._hold_yaw = float(yaw)
         return ACCEPTED, ""
 
+    def sim_link(self, lost: bool) -> None:
+        """The SITL link closed (``lost``) or is back: the vehicle is frozen meanwhile, so the
+        autopilot only waits and resumes where it was (its clock is the SITL's)."""
+        self._say(4, "SITL link lost: waiting" if lost else "SITL link back: resuming")
+        self._event("sim_link", "lost" if lost else "back")
+
     def gcs_link(self, lost: bool) -> None:
         """The GCS link says a ground station stopped (``lost``) or resumed sending heartbeats."""
         if lost == self.gcs_lost:

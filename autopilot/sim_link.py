@@ -47,14 +47,19 @@ class SimLink:
         self.mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
         self.mav.robust_parsing = True
         self._controls = [0.0] * 16
+        self.broken = False
 
     def receive(self, timeout: float = 5.0) -> list:
         """The messages in the next chunk of bytes (blocks up to ``timeout`` wall seconds)."""
+        if self.broken:
+            raise SimLinkError("the SITL link broke while sending")
         self.sock.settimeout(timeout)
         try:
             data = self.sock.recv(65536)
         except TimeoutError:
             return []
+        except OSError as exc:  # reset by the SITL (e.g. another client replaced this one)
+            raise SimLinkError(f"the SITL link broke: {exc}") from exc
         if not data:
             raise SimLinkError("the SITL closed the connection")
         msgs = self.mav.parse_buffer(data)
@@ -67,7 +72,10 @@ class SimLink:
             c[i] = float(controls[i])
         mode = CUSTOM_FLAG | (ARMED_FLAG if armed else 0)
         msg = self.mav.hil_actuator_controls_encode(time_usec, c, mode, LOCKSTEP_FLAG)
-        self.sock.sendall(msg.pack(self.mav))
+        try:
+            self.sock.sendall(msg.pack(self.mav))
+        except OSError:
+            self.broken = True  # the next receive reports it; the main loop reconnects
 
     def set_message_interval(self, msg_id: int, interval_us: float) -> None:
         """Ask the SITL for a message at an interval (simulated time); used for ground truth."""

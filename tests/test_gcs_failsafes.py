@@ -104,3 +104,25 @@ def test_gps_loss_levels_and_descends_to_a_soft_landing(tmp_path):
         summary = v.stop()
     assert summary["gps_fix_losses"] >= 1
     assert summary["touchdowns"] >= 1 and summary["hard_landings"] == 0  # the SITL's ground truth
+
+
+def test_sitl_link_loss_the_autopilot_waits_and_resumes(tmp_path):
+    import socket
+
+    c, v = _start(tmp_path)
+    try:
+        c.take_off()
+        before = c.pump(lambda m: m.get_type() == "LOCAL_POSITION_NED", 5.0)
+        # another client connects to the SITL: it replaces the autopilot's connection (docs/sim.md)
+        intruder = socket.create_connection(("127.0.0.1", v.sitl.port), timeout=5.0)
+        v.sitl.wait_for(r"client connected", 30.0, count=2)
+        intruder.close()
+        c.text("SITL link lost: waiting", 30.0)
+        c.text("SITL link back: resuming", 30.0)
+        for _ in range(30):  # 3 s of simulated time after the gap: still holding where it was
+            after = c.pump(lambda m: m.get_type() == "LOCAL_POSITION_NED", 10.0)
+        assert math.dist((after.x, after.y, after.z), (before.x, before.y, before.z)) < 1.0
+        assert c.pump(lambda m: m.get_type() == "HEARTBEAT", 5.0).base_mode & ARMED
+    finally:
+        summary = v.stop()
+    assert summary["connections"] >= 3 and summary["hard_landings"] == 0

@@ -139,8 +139,8 @@ def run(args: argparse.Namespace) -> int:
     finally:
         if gcs is not None:
             print(
-                f"heli-autopilot: GCS link: {gcs.received} messages handled, {gcs.rejected} rejected "
-                "(unsigned or wrongly signed)", flush=True,
+                f"heli-autopilot: GCS link: {gcs.datagrams} datagrams, {gcs.received} messages handled, "
+                f"{gcs.bad} bad, {gcs.rejected} rejected (unsigned or wrongly signed)", flush=True,
             )  # fmt: skip
         if log is not None:
             log.close()

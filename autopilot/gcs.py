@@ -85,6 +85,8 @@ class GcsLink:
         self.mav.robust_parsing = True
         self.key = signing_key
         self.rejected = 0  # GCS messages ignored: unsigned or wrongly signed (with a key configured)
+        self.datagrams = 0
+        self.bad = 0  # malformed bytes and bad CRCs, as the parser reports them
         if signing_key is not None:
             if len(signing_key) != 32:
                 raise ValueError("the MAVLink 2 signing key must be 32 bytes (64 hex digits)")
@@ -282,6 +284,7 @@ class GcsLink:
                 break
             except OSError:
                 break
+            self.datagrams += 1
             if addr not in self.targets:
                 self.targets.append(addr)
             parser = self._parsers.get(addr)
@@ -300,6 +303,8 @@ class GcsLink:
                 if m.get_type() == "BAD_DATA":
                     if self.key is not None and "signature" in str(getattr(m, "reason", "")):
                         self.rejected += 1
+                    else:
+                        self.bad += 1
                     continue
                 self.received += 1
                 if m.get_type() == "HEARTBEAT" and m.type == mavlink.MAV_TYPE_GCS:
@@ -308,7 +313,8 @@ class GcsLink:
                     self.ap.gcs_link(lost=False)
                 try:
                     self._handle(m)
-                except (ValueError, TypeError, OverflowError) as exc:
+                except Exception as exc:  # a bad GCS message must never stop the flight
+                    self.bad += 1
                     self._statustext(3, f"bad message {m.get_type()}: {exc}"[:50])
         return beats
 

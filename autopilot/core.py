@@ -380,6 +380,9 @@ class Autopilot:
             self._enter(Mode.HOLD)
 
     def offboard_setpoint(self, pos: np.ndarray | None, vel: np.ndarray | None, yaw: float | None) -> None:
+        """An offboard setpoint (NED); ``yaw`` None keeps the heading (the last one set, else the present)."""
+        if yaw is None:
+            yaw = self.offboard.yaw if self.offboard.yaw is not None else self.est.euler()[2]
         self.offboard = Offboard(pos=pos, vel=vel, yaw=yaw, t=self.t)
 
     # ------------------------------------------------------------------------------------------------

@@ -63,6 +63,10 @@ CAPABILITIES = (
     | mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
 )  # fmt: skip
 PARAM_REAL32 = mavlink.MAV_PARAM_TYPE_REAL32
+OFFBOARD_FRAMES = (
+    mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_LOCAL_OFFSET_NED, mavlink.MAV_FRAME_BODY_NED,
+    mavlink.MAV_FRAME_BODY_OFFSET_NED,
+)  # fmt: skip
 NAMES = [p.name for p in TABLE]
 
 
@@ -645,17 +649,34 @@ class GcsLink:
         self.send(self.mav.mission_ack_encode(*up["src"], mavlink.MAV_MISSION_ACCEPTED, 0))
 
     def _offboard(self, m) -> None:
-        if m.coordinate_frame != mavlink.MAV_FRAME_LOCAL_NED:
+        """SET_POSITION_TARGET_LOCAL_NED by its type_mask, in the local or the body (heading) frames.
+
+        MAV_FRAME_LOCAL_NED: NED about the origin. MAV_FRAME_BODY_NED: positions as in LOCAL_NED,
+        velocities along the vehicle's heading (x forward, y right, z down). The OFFSET frames:
+        positions relative to the vehicle (LOCAL_OFFSET_NED in NED, BODY_OFFSET_NED along the heading).
+        """
+        frame = m.coordinate_frame
+        if frame not in OFFBOARD_FRAMES:
             return
         tm = m.type_mask
-        pos = None if tm & 0b111 == 0b111 else np.array([m.x, m.y, m.z])
-        vel = None if tm & 0b111000 == 0b111000 else np.array([m.vx, m.vy, m.vz])
+        pos = None if tm & 0b111 == 0b111 else np.array([m.x, m.y, m.z], dtype=float)
+        vel = None if tm & 0b111000 == 0b111000 else np.array([m.vx, m.vy, m.vz], dtype=float)
         yaw = None if tm & (1 << 10) else float(m.yaw)
         if pos is None and vel is None:
             return
         for a in (pos, vel):
             if a is not None and not np.all(np.isfinite(a)):
                 return
+        psi = self.ap.est.euler()[2]
+        c, s_ = math.cos(psi), math.sin(psi)
+        heading = np.array([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]])  # heading frame -> NED
+        body = frame in (mavlink.MAV_FRAME_BODY_NED, mavlink.MAV_FRAME_BODY_OFFSET_NED)
+        if vel is not None and body:
+            vel = heading @ vel
+        if pos is not None and frame == mavlink.MAV_FRAME_BODY_OFFSET_NED:
+            pos = self.ap.est.pos + heading @ pos
+        elif pos is not None and frame == mavlink.MAV_FRAME_LOCAL_OFFSET_NED:
+            pos = self.ap.est.pos + pos
         self.ap.offboard_setpoint(pos, vel, yaw if yaw is None or math.isfinite(yaw) else None)
 
 

@@ -9,7 +9,6 @@ import re
 import sys
 import threading
 import time
-import tomllib
 from pathlib import Path
 from typing import Any
 
@@ -81,6 +80,7 @@ def _speed(text: str) -> float | None:
 
 def cmd_sim(args: argparse.Namespace) -> int:
     from heli_sitl.cli import CliError
+    from heli_sitl.effects import EffectSet
     from heli_sitl.model.params import load_vehicle
     from heli_sitl.sim.scenario import load_scenario
     from heli_sitl.sim.server import ServerOptions, SitlServer, run_server
@@ -106,12 +106,9 @@ def cmd_sim(args: argparse.Namespace) -> int:
             raise CliError(f"--cpu {args.cpu}: {exc}") from None
     vehicle = load_vehicle(args.vehicle)
     scenario = load_scenario(args.scenario)
-    if args.vehicle and "effects" in tomllib.loads(Path(args.vehicle).read_text(encoding="utf-8")):
-        print(
-            f"heli-sitl sim: note: {args.vehicle} lists [[effects]]; the SITL flies the paper's model "
-            "without them (VehicleSim takes effect objects; see docs/sim.md)",
-            file=sys.stderr,
-        )
+    effect_set = EffectSet.from_vehicle_file(args.vehicle)
+    if effect_set.effects:
+        print(f"heli-sitl sim: flying with effects: {', '.join(effect_set.names)}", file=sys.stderr)
     seed = args.seed if args.seed is not None else (scenario.seed if scenario.seed is not None else 1)
     vid = args.vehicle_id or re.sub(r"[^a-z0-9_-]", "_", str(vehicle.name).lower()) or "helion"
     if args.vehicle_id is None and args.instance:
@@ -145,7 +142,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
         state_rate_hz=args.state_rate,
         report_s=0.0 if args.quiet else 10.0,
     )
-    server = SitlServer(vehicle, scenario, seed, opts)
+    server = SitlServer(vehicle, scenario, seed, opts, effect_set=effect_set)
     try:
         server.bind()
     except OSError as exc:

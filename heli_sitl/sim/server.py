@@ -18,6 +18,7 @@ from typing import Any, TextIO
 
 import numpy as np
 
+from heli_sitl.effects import EffectSet
 from heli_sitl.model import state as S
 from heli_sitl.model.frames import R_n_b, euler_to_quat, ned_to_geodetic
 from heli_sitl.model.params import Vehicle
@@ -77,6 +78,7 @@ class SitlServer:
         options: ServerOptions,
         effects: list[Effect] | None = None,
         log: TextIO = sys.stderr,
+        effect_set: EffectSet | None = None,
     ) -> None:
         self.options = options
         self.scenario = scenario
@@ -84,7 +86,7 @@ class SitlServer:
         self.log = log
         rng = np.random.default_rng(seed)
         phys_rng, sens_rng = rng.spawn(2)
-        self.sim = VehicleSim(vehicle, scenario.physics, phys_rng, effects or ())
+        self.sim = VehicleSim(vehicle, scenario.physics, phys_rng, effects or (), effect_set)
         self.period_us = scenario.physics.period_us
         self.sensors = Sensors(scenario.sensors, self.period_us, scenario.home, sens_rng)
         self.home = scenario.home
@@ -543,7 +545,7 @@ class SitlServer:
                 self.tlog.write(t_us, buf)
             if state_log:
                 nxt["log"] += self._log_truth_us  # type: ignore[operator]
-        imu = sens.sample_imu(sim.accel, x[S.P : S.R + 1])
+        imu = sens.sample_imu(*sim.imu_truth())
         flags = mio.ACCEL_BITS | mio.GYRO_BITS
         if t_us >= nxt["mag"]:
             nxt["mag"] += self._mag_us

@@ -20,9 +20,11 @@ from typing import Protocol
 
 import numpy as np
 
+from heli_sitl.effects import EffectSet
+from heli_sitl.effects.augmented import NZ, aug_derivatives, initial_effect_states
+from heli_sitl.effects.augmented import WORK_LEN as AUG_WORK_LEN
 from heli_sitl.model import state as S
 from heli_sitl.model._jit import kernel
-from heli_sitl.model.dynamics import derivatives
 from heli_sitl.model.frames import body_to_ned
 from heli_sitl.model.params import Vehicle
 from heli_sitl.sim import ground, rotor
@@ -41,17 +43,24 @@ class Effect(Protocol):
 
 @kernel
 def _deriv_contact(
-    x: np.ndarray,
+    z: np.ndarray,
     u: np.ndarray,
     p: np.ndarray,
     e: np.ndarray,
+    q: np.ndarray,
     gp: np.ndarray,
     e_work: np.ndarray,
     F: np.ndarray,
-    x_dot: np.ndarray,
+    z_dot: np.ndarray,
     out: np.ndarray,
+    aug_work: np.ndarray,
 ) -> int:
-    """Model derivative with the skid contact force added to e[dX..dN]."""
+    """Rates of z = (model state, effect states) with the skid contact force added to e[dX..dN].
+
+    The augmented model of ``heli_sitl.effects`` (with neutral effect parameters ``q`` it is the
+    paper's model exactly).
+    """
+    x = z[: S.N_STATES]
     n = ground.contact(x, gp, F)
     for i in range(e.shape[0]):
         e_work[i] = e[i]
@@ -61,7 +70,9 @@ def _deriv_contact(
     e_work[S.DL] += F[3]
     e_work[S.DM] += F[4]
     e_work[S.DN] += F[5]
-    derivatives(x, u, p, e_work, x_dot, out)
+    aug_derivatives(
+        x, z[S.N_STATES :], u, p, e_work, q, z_dot[: S.N_STATES], z_dot[S.N_STATES :], out, aug_work
+    )
     return n
 
 
@@ -71,6 +82,7 @@ def advance_period(
     u: np.ndarray,
     p: np.ndarray,
     e: np.ndarray,
+    q: np.ndarray,
     gp: np.ndarray,
     dt: float,
     substeps: int,
@@ -78,46 +90,48 @@ def advance_period(
     out_end: np.ndarray,
     work: np.ndarray,
 ) -> int:
-    """Advance ``x`` in place by ``dt`` in ``substeps`` RK4 steps with ground contact.
+    """Advance ``x`` (model and effect states, NZ) in place by ``dt`` in ``substeps`` RK4 steps.
 
     ``out_start`` receives the model outputs at the start (with ``u``), ``out_end`` at the end of
     the period (with ``u`` still held: what the accelerometer reads at the new time). ``work`` is a
-    scratch array of at least (8, 15); rows 0-7 are used. Returns the number of contact points
-    touching at the end.
+    scratch array of (WORK_ROWS, WORK_COLS); rows 0-7 and W_AUG are used here. Returns the number
+    of contact points touching at the end.
     """
     k1, k2, k3, k4, tmp = work[0], work[1], work[2], work[3], work[4]
     e_work = work[5, : e.shape[0]]
     F = work[6, :6]
-    scratch = work[7]
+    scratch = work[7, : S.N_OUT]
+    aug_work = work[W_AUG]
     n = x.shape[0]
     h = dt / substeps
     for j in range(substeps):
         if j == 0:
-            _deriv_contact(x, u, p, e, gp, e_work, F, k1, out_start)
+            _deriv_contact(x, u, p, e, q, gp, e_work, F, k1, out_start, aug_work)
         else:
-            _deriv_contact(x, u, p, e, gp, e_work, F, k1, scratch)
+            _deriv_contact(x, u, p, e, q, gp, e_work, F, k1, scratch, aug_work)
         for i in range(n):
             tmp[i] = x[i] + 0.5 * h * k1[i]
-        _deriv_contact(tmp, u, p, e, gp, e_work, F, k2, scratch)
+        _deriv_contact(tmp, u, p, e, q, gp, e_work, F, k2, scratch, aug_work)
         for i in range(n):
             tmp[i] = x[i] + 0.5 * h * k2[i]
-        _deriv_contact(tmp, u, p, e, gp, e_work, F, k3, scratch)
+        _deriv_contact(tmp, u, p, e, q, gp, e_work, F, k3, scratch, aug_work)
         for i in range(n):
             tmp[i] = x[i] + h * k3[i]
-        _deriv_contact(tmp, u, p, e, gp, e_work, F, k4, scratch)
+        _deriv_contact(tmp, u, p, e, q, gp, e_work, F, k4, scratch, aug_work)
         for i in range(n):
             x[i] = x[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
-    return _deriv_contact(x, u, p, e, gp, e_work, F, k1, out_end)
+    return _deriv_contact(x, u, p, e, q, gp, e_work, F, k1, out_end, aug_work)
 
 
-W_X_PREV, W_U_EFF = 8, 9  # rows of the scratch array used by step_vehicle
-WORK_ROWS = 10
+W_X_PREV, W_U_EFF, W_AUG = 8, 9, 10  # rows of the scratch array used by step_vehicle
+WORK_ROWS = 11
+WORK_COLS = max(NZ, S.N_EXT, S.N_OUT, AUG_WORK_LEN)
 
 
 @kernel
 def _valid(x: np.ndarray) -> bool:
     """A state the model can continue from: finite, bounded, pitch away from the Euler singularity."""
-    for i in range(x.shape[0]):
+    for i in range(S.N_STATES):
         if not (abs(x[i]) < 1e7):  # also false for NaN
             return False
     return abs(x[S.THETA]) < 1.56
@@ -130,6 +144,7 @@ def step_vehicle(
     k_cyclic: float,
     p: np.ndarray,
     e: np.ndarray,
+    q: np.ndarray,
     gp: np.ndarray,
     dt: float,
     substeps: int,
@@ -140,6 +155,7 @@ def step_vehicle(
 ) -> int:
     """One sensor period: cyclic authority applied to ``u``, :func:`advance_period`, domain check.
 
+    ``x`` holds the model state and the effect states (NZ).
     If the model leaves its domain (tumbling through pitch +-90 deg, where the Euler angles of
     Eqs 3-4 are singular, or values beyond any flight) the vehicle stops where it was: the state
     before the period with zero velocities, rates and flapping. Writes the NED velocity at the end
@@ -154,7 +170,7 @@ def step_vehicle(
         u_eff[i] = u[i]
     u_eff[S.DELTA_LAT] *= k_cyclic
     u_eff[S.DELTA_LON] *= k_cyclic
-    code = advance_period(x, u_eff, p, e, gp, dt, substeps, out_start, out_end, work)
+    code = advance_period(x, u_eff, p, e, q, gp, dt, substeps, out_start, out_end, work)
     if not _valid(x):
         for i in range(n):
             x[i] = x_prev[i]
@@ -162,7 +178,7 @@ def step_vehicle(
             x[i] = 0.0
         x[S.A_S] = 0.0
         x[S.B_S] = 0.0
-        code = 1000 + advance_period(x_prev, u_eff, p, e, gp, 0.0, 1, out_start, out_end, work)
+        code = 1000 + advance_period(x_prev, u_eff, p, e, q, gp, 0.0, 1, out_start, out_end, work)
     v_ned[0], v_ned[1], v_ned[2] = body_to_ned(x[S.U], x[S.V], x[S.W], x[S.PHI], x[S.THETA], x[S.PSI])
     return code
 
@@ -207,6 +223,7 @@ class VehicleSim:
         config: PhysicsConfig,
         rng: np.random.Generator,
         effects: Sequence[Effect] = (),
+        effect_set: EffectSet | None = None,
     ) -> None:
         self.vehicle = vehicle
         self.config = config
@@ -218,7 +235,14 @@ class VehicleSim:
         self.wind = Wind(config.wind, self.dt, rng)
         self.frame = 0
         m, g = vehicle["m"], vehicle["g"]
-        self.x = S.state_from(
+        # optional physics of the vehicle file (none: the paper's model exactly)
+        self.effect_set = effect_set if effect_set is not None else EffectSet()
+        self._runtime = self.effect_set.runtime(vehicle, self.dt)
+        self.q = self._runtime.vec.q
+        self._delays = bool(np.any(self._runtime.vec.delay > 0.0))
+        self.z = np.zeros(NZ)  # model state then effect states
+        self.x = self.z[: S.N_STATES]  # the model state (a view of z)
+        self.x[:] = S.state_from(
             x_n=config.start.north,
             y_n=config.start.east,
             z_n=config.skids.rest_height(m, g),
@@ -232,14 +256,18 @@ class VehicleSim:
         self.e[S.WIND_N : S.WIND_D + 1] = self.wind.value
         self.out_start = np.zeros(S.N_OUT)  # outputs at the start of the last period (CSV row)
         self.out = np.zeros(S.N_OUT)  # outputs now (accelerometer truth)
-        self._work = np.zeros((WORK_ROWS, max(S.N_STATES, S.N_EXT)))
+        self._work = np.zeros((WORK_ROWS, WORK_COLS))
+        self.z[S.N_STATES :] = initial_effect_states(self.x, self.u, self.p, self.e, self.q)
+        if self._delays:
+            self._runtime.reset(self.x, self.u, self.e)
         self.touching = 0
         self.touchdowns: list[Touchdown] = []
         self.diverged = 0  # times the model left its domain and the vehicle was stopped
         # the resting state: the outputs at rest (accelerometer -g), contact established
         self.touching = advance_period(
-            self.x.copy(), self.u, self.p, self.e, self.gp, 0.0, 1, self.out_start, self.out, self._work
-        )
+            self.z.copy(), self.u, self.p, self.e, self.q, self.gp, 0.0, 1, self.out_start, self.out,
+            self._work,
+        )  # fmt: skip
         self._was_touching = self.touching > 0
         self.v_ned_now = np.zeros(3)  # NED velocity of the CG now [m/s]
 
@@ -260,6 +288,14 @@ class VehicleSim:
         """True specific force at the CG now, body axes [m/s^2]."""
         return self.out[S.O_A_X : S.O_A_Z + 1]
 
+    def imu_truth(self) -> tuple[np.ndarray, np.ndarray]:
+        """(specific force, body rates) as the IMU senses them before its own noise and bias.
+
+        Equal to the truth unless the vehicle file lists a ``sensor_bias`` effect.
+        """
+        rates, accel = self._runtime.measure(self.x, self.out)
+        return accel, rates
+
     def v_ned(self) -> tuple[float, float, float]:
         """NED velocity of the CG now [m/s]."""
         v = self.v_ned_now
@@ -279,7 +315,7 @@ class VehicleSim:
         if self.wind.dryden is not None:
             e[S.WIND_N : S.WIND_D + 1] = self.wind.step(-x[S.Z_N] - self.config.skids.height, self.v_ned_now)
         e[S.OMEGA_RATIO] = self.omega
-        u = self.u
+        u = self._runtime.delayed(self.u) if self._delays else self.u
         if self.effects:
             e = e.copy()
             u = u.copy()
@@ -289,8 +325,8 @@ class VehicleSim:
             e = np.ascontiguousarray(e, dtype=np.float64)
         sink = self.v_ned_now[2]
         code = step_vehicle(
-            x, u, rotor.cyclic_authority(self.omega), self.p, e, self.gp, self.dt, self.substeps,
-            self.out_start, self.out, self._work, self.v_ned_now,
+            self.z, u, rotor.cyclic_authority(self.omega), self.p, e, self.q, self.gp, self.dt,
+            self.substeps, self.out_start, self.out, self._work, self.v_ned_now,
         )  # fmt: skip
         self.touching = code % 1000
         if code >= 1000:

@@ -290,7 +290,8 @@ def test_speed_factor_paces_simulated_time():
         p.kill()
     assert frames[-1][1].time_usec - frames[0][1].time_usec == 999 * PERIOD
     assert wall >= 4.0 / 20 - 0.02  # the pacing may catch up at most 20 ms it fell behind
-    assert 0 < s["rtf"] <= 20 * 1.05
+    # the same allowance bounds the factor measured over this short run: 4 s in at least 0.18 s
+    assert 0 < s["rtf"] <= 4.0 / (4.0 / 20 - 0.02)
 
 
 def test_cli_errors_are_one_line(tmp_path):

@@ -22,6 +22,30 @@ from dataclasses import dataclass
 
 import numpy as np
 
+# Table 2 quantities taken as measured (the step-1 entries of a measurements file)
+DIRECT_PARAMS: tuple[str, ...] = (
+    "R_mr",
+    "R_sb_in",
+    "R_sb_out",
+    "R_tr",
+    "S_fx",
+    "S_fy",
+    "S_fz",
+    "S_hf",
+    "S_vf",
+    "b_mr",
+    "b_tr",
+    "c_mr",
+    "c_sb",
+    "c_tr",
+    "e_mr",
+    "g",
+    "m",
+    "n_tr",
+    "Omega_mr",
+    "rho",
+)
+
 
 class MeasurementError(ValueError):
     """A measurement that cannot give a parameter; the message names it and says why."""

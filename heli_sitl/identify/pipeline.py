@@ -116,30 +116,7 @@ def load_steps(path: str | Path) -> tuple[dict[str, Any], Path]:
     return doc, p.parent
 
 
-_DIRECT_KEYS = {
-    "R_mr",
-    "R_sb_in",
-    "R_sb_out",
-    "R_tr",
-    "S_fx",
-    "S_fy",
-    "S_fz",
-    "S_hf",
-    "S_vf",
-    "b_mr",
-    "b_tr",
-    "c_mr",
-    "c_sb",
-    "c_tr",
-    "e_mr",
-    "g",
-    "m",
-    "n_tr",
-    "Omega_mr",
-    "rho",
-    "main_rotor_blade",
-    "stabilizer_paddle",
-}
+_DIRECT_KEYS = {*measurements.DIRECT_PARAMS, "main_rotor_blade", "stabilizer_paddle"}
 _KNOWN = {
     "": {"format", "vehicle", "direct", "ground", "wind_tunnel", "flight", "fine_tuning", "assumed"},
     "direct": _DIRECT_KEYS,
@@ -167,28 +144,7 @@ def step1(doc: dict[str, Any]) -> dict[str, Determined]:
     """Direct measurement: Table 2, with the blade and paddle inertias from their masses."""
     d = doc["direct"]
     out: dict[str, Determined] = {}
-    for k in (
-        "R_mr",
-        "R_sb_in",
-        "R_sb_out",
-        "R_tr",
-        "S_fx",
-        "S_fy",
-        "S_fz",
-        "S_hf",
-        "S_vf",
-        "b_mr",
-        "b_tr",
-        "c_mr",
-        "c_sb",
-        "c_tr",
-        "e_mr",
-        "g",
-        "m",
-        "n_tr",
-        "Omega_mr",
-        "rho",
-    ):
+    for k in measurements.DIRECT_PARAMS:
         out[k] = Determined(_num(d, k, "direct"), 1, "direct measurement")
     blade = _get(d, "main_rotor_blade", "direct")
     I_mr = measurements.blade_inertia(

@@ -14,32 +14,12 @@ from pathlib import Path
 import numpy as np
 
 from heli_sitl.identify import sweeps
+from heli_sitl.identify.measurements import DIRECT_PARAMS
 from heli_sitl.model.params import Vehicle
 from heli_sitl.model.trim import trim
 from heli_sitl.recording import write_csv
 
-DIRECT = (
-    "R_mr",
-    "R_sb_in",
-    "R_sb_out",
-    "R_tr",
-    "S_fx",
-    "S_fy",
-    "S_fz",
-    "S_hf",
-    "S_vf",
-    "b_mr",
-    "b_tr",
-    "c_mr",
-    "c_sb",
-    "c_tr",
-    "e_mr",
-    "g",
-    "m",
-    "n_tr",
-    "Omega_mr",
-    "rho",
-)
+DIRECT = DIRECT_PARAMS
 
 
 def _toml_value(v: object) -> str:

@@ -47,6 +47,11 @@ def add_parser(sub, name: str) -> None:
         "--max-time", type=float, metavar="S", help="simulated-time limit (default: expectations x1.5)"
     )
     p.add_argument("--no-baseline", action="store_true", help="do not compare with the committed baseline")
+    p.add_argument(
+        "--no-pin",
+        action="store_true",
+        help="let the SITL and the autopilot run on any CPU (default: both share one)",
+    )
     p.add_argument("--write-baseline", metavar="WHY", help="store this flight's metrics as the new baseline")
     p.set_defaults(func=run)
 
@@ -175,9 +180,23 @@ class _Gcs:
         return False, "mission upload timed out"
 
 
-def _start(cmd: list[str], out: Path) -> subprocess.Popen:
+def _start(cmd: list[str], out: Path, cpu: int | None = None) -> subprocess.Popen:
+    """Start ``cmd`` with its console in ``out``, pinned to ``cpu`` when one is given."""
     fh = open(out, "w")
-    return subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT, text=True)
+    pin = None if cpu is None else (lambda: os.sched_setaffinity(0, {cpu}))
+    return subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT, text=True, preexec_fn=pin)
+
+
+def shared_cpu() -> int | None:
+    """The CPU both lockstep processes share: the last one this process may run on.
+
+    Each lockstep frame crosses between the two processes twice; on one core that hand-off costs a
+    few microseconds, across cores it wakes an idle core each way (see docs/sim.md, bench_lockstep).
+    """
+    try:
+        return max(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return None
 
 
 def _stop(proc: subprocess.Popen | None) -> None:
@@ -207,9 +226,18 @@ def _sitl_port(out: Path, proc: subprocess.Popen, timeout: float = 60.0) -> int:
 
 
 def fly(
-    plan: Path, scenario: Path | None, seed: int | None, speed: str, log_dir: Path, max_sim_s: float
+    plan: Path,
+    scenario: Path | None,
+    seed: int | None,
+    speed: str,
+    log_dir: Path,
+    max_sim_s: float,
+    pin: bool = True,
 ) -> FlightResult:
-    """Fly ``plan``: both processes started and stopped here; the flight log lands in ``log_dir``."""
+    """Fly ``plan``: both processes started and stopped here; the flight log lands in ``log_dir``.
+
+    With ``pin`` the SITL and the autopilot share one CPU (the lockstep hand-off is fastest there).
+    """
     from autopilot.mission import read_plan
 
     items, _home = read_plan(plan)
@@ -235,13 +263,14 @@ def fly(
     sitl = ap = None
     res = FlightResult(ok=False, log_dir=log_dir)
     try:
-        sitl = _start(sitl_cmd, log_dir / "sitl.out")
+        cpu = shared_cpu() if pin else None
+        sitl = _start(sitl_cmd, log_dir / "sitl.out", cpu)
         port = _sitl_port(log_dir / "sitl.out", sitl)
         ap_cmd = [
             sys.executable, "-m", "autopilot", "--port", str(port), "--gcs-bind", "0",
             "--gcs-target", f"127.0.0.1:{gcs.port}", "--log", str(log_dir), "--log-truth", "--gcs-sync",
         ]  # fmt: skip
-        ap = _start(ap_cmd, log_dir / "autopilot.out")
+        ap = _start(ap_cmd, log_dir / "autopilot.out", cpu)
         # Every step below happens between an autopilot heartbeat and our answering heartbeat: with
         # --gcs-sync the autopilot waits for our beat, so each command lands at the same simulated
         # time on every run and the same seed flies the same flight.
@@ -331,7 +360,7 @@ def run(args) -> int:
         log_dir = Path(tmp.name)
     try:
         try:
-            res = fly(plan, scenario, args.seed, args.speed, log_dir, max_sim)
+            res = fly(plan, scenario, args.seed, args.speed, log_dir, max_sim, pin=not args.no_pin)
         except MissionError as exc:
             raise CliError(str(exc)) from exc
         data = events = None

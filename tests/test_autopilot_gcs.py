@@ -10,58 +10,16 @@ os.environ.setdefault("MAVLINK_DIALECT", "common")
 
 import math
 import re
-import socket
 import subprocess
 import sys
 import time
 
 import pytest
-from pymavlink.dialects.v20 import common as mavlink
+from _gcs_client import Client, mavlink
 
 from heli_sitl.model.frames import ned_to_geodetic
 
 HOME = (1.2966, 103.7764, 25.0)
-
-
-class Client:
-    def __init__(self) -> None:
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 8 << 20)
-        self.sock.bind(("127.0.0.1", 0))
-        self.sock.settimeout(0.05)
-        self.mav = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
-        self.peer = None
-        self.last: dict[str, object] = {}
-        self.seen: list = []
-
-    def pump(self, until, timeout: float = 60.0):
-        """Read messages until ``until(msg)`` is true for one (returned), or fail after ``timeout``."""
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            try:
-                data, self.peer = self.sock.recvfrom(65536)
-            except TimeoutError:
-                continue
-            for m in self.mav.parse_buffer(data) or []:
-                self.last[m.get_type()] = m
-                self.seen.append(m)
-                if until(m):
-                    return m
-        raise AssertionError("timed out waiting for a message")
-
-    def send(self, msg) -> None:
-        self.sock.sendto(msg.pack(self.mav), self.peer)
-
-    def command(self, cmd: int, *p: float) -> int:
-        """COMMAND_LONG with the protocol's retries (confirmation counts up) until its ack."""
-        p = [*p, *([0.0] * (7 - len(p)))]
-        for confirmation in range(10):
-            self.send(self.mav.command_long_encode(1, 1, cmd, confirmation, *p))
-            try:
-                return self.pump(lambda m: m.get_type() == "COMMAND_ACK" and m.command == cmd, 1.0).result
-            except AssertionError:
-                continue
-        raise AssertionError(f"no COMMAND_ACK for {cmd}")
 
 
 @pytest.fixture

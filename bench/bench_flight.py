@@ -59,24 +59,18 @@ def loop_speed() -> None:
     frame_costs()
 
 
+# the SITL as the benchmarks start it: any free port, as fast as it goes, no zenoh
+SITL_CMD = (sys.executable, "-m", "heli_sitl", "sim", "--port", "0", "--speed", "max")
+SITL_CMD += ("--no-zenoh", "--quiet")
+
+
 def _pair(duration: float) -> tuple[float, float, dict]:
     """SITL (--duration) and autopilot processes, the vehicle idle on the ground: (wall, CPU, summary)."""
     from heli_sitl.commands.fly_commands import _sitl_port, _sitl_summary
 
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "sitl.out"
-        cmd = [
-            sys.executable,
-            "-m",
-            "heli_sitl",
-            "sim",
-            "--port",
-            "0",
-            "--speed",
-            "max",
-            "--no-zenoh",
-            "--quiet",
-        ]
+        cmd = list(SITL_CMD)
         before = resource.getrusage(resource.RUSAGE_CHILDREN)
         t0 = time.perf_counter()
         sitl = subprocess.Popen(
@@ -157,18 +151,7 @@ def velocity_step(seed: int = 3) -> None:
 
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "sitl.out"
-        cmd = [
-            sys.executable,
-            "-m",
-            "heli_sitl",
-            "sim",
-            "--port",
-            "0",
-            "--speed",
-            "max",
-            "--no-zenoh",
-            "--quiet",
-        ]
+        cmd = list(SITL_CMD)
         sitl = subprocess.Popen([*cmd, "--seed", str(seed)], stdout=open(out, "w"), stderr=subprocess.STDOUT)
         try:
             port = None

@@ -25,6 +25,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p = argparse.ArgumentParser(prog="heli-autopilot", description=__doc__.splitlines()[0])
     p.add_argument("--host", default="127.0.0.1", help="SITL address (default 127.0.0.1)")
     p.add_argument("--port", type=int, default=4560, help="SITL TCP port before the instance offset (4560)")
+    p.add_argument("--unix", metavar="PATH", help="connect to the SITL's Unix-domain socket at PATH instead")
     p.add_argument("--instance", type=int, default=0, help="vehicle instance N: SITL port + N, GCS ports + N")
     p.add_argument("--gcs-bind", type=int, default=18570, help="local UDP port of the GCS link (+ instance)")
     p.add_argument(
@@ -81,10 +82,17 @@ def run(args: argparse.Namespace) -> int:
             ap, bind=("127.0.0.1", bind_port), targets=_targets(args), sync=args.gcs_sync, signing_key=key
         )
     log = FlightLog(args.log) if args.log else None
-    link = SimLink(args.host, args.port + args.instance, connect_timeout=args.connect_timeout)
+    where = f"unix:{args.unix}" if args.unix else f"{args.host}:{args.port + args.instance}"
+
+    def connect() -> SimLink:
+        return SimLink(
+            args.host, args.port + args.instance, connect_timeout=args.connect_timeout, unix_path=args.unix
+        )
+
+    link = connect()
     if args.log_truth:
         link.set_message_interval(mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, 20000)
-    print(f"heli-autopilot: connected to the SITL at {args.host}:{args.port + args.instance}", flush=True)
+    print(f"heli-autopilot: connected to the SITL at {where}", flush=True)
     last_t = -1
     frames, cpu0 = 0, 0.0  # sensor frames answered; process CPU time at the first
     accel = np.zeros(3)
@@ -99,7 +107,7 @@ def run(args: argparse.Namespace) -> int:
                 link.close()
                 ap.sim_link(lost=True)
                 print("heli-autopilot: SITL link lost; reconnecting", flush=True)
-                link = SimLink(args.host, args.port + args.instance, connect_timeout=args.connect_timeout)
+                link = connect()
                 ap.sim_link(lost=False)
                 if args.log_truth:
                     link.set_message_interval(mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, 20000)

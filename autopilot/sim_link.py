@@ -1,8 +1,10 @@
 """The SITL link: a TCP client speaking MAVLink 2 (common dialect), PX4's simulator convention.
 
-The SITL listens on 127.0.0.1:4560 + instance; this side connects, receives HEARTBEAT, HIL_GPS,
-HIL_STATE_QUATERNION and HIL_SENSOR, and answers each HIL_SENSOR with one HIL_ACTUATOR_CONTROLS
-(docs/sim.md). Only bytes move here; what they mean is decided in ``autopilot.core``.
+The SITL listens on 127.0.0.1:4560 + instance (or on a Unix-domain socket, ``--unix``: the same
+byte stream, a cheaper hand-off between two processes on one machine); this side connects,
+receives HEARTBEAT, HIL_GPS, HIL_STATE_QUATERNION and HIL_SENSOR, and answers each HIL_SENSOR with
+one HIL_ACTUATOR_CONTROLS (docs/sim.md). Only bytes move here; what they mean is decided in
+``autopilot.core``.
 """
 
 from __future__ import annotations
@@ -30,27 +32,47 @@ FAST_IDS = (
 )
 
 
+def _connect(host: str, port: int, unix_path: str | None) -> socket.socket:
+    if not unix_path:
+        return socket.create_connection((host, port), timeout=2.0)
+    sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    try:
+        sock.settimeout(2.0)
+        sock.connect(unix_path)
+    except OSError:
+        sock.close()
+        raise
+    return sock
+
+
 class SimLinkError(ConnectionError):
     """The SITL cannot be reached or closed the link."""
 
 
 class SimLink:
-    """One TCP connection to the SITL with a MAVLink 2 parser; sysid 1, compid 1 (the autopilot)."""
+    """One stream connection to the SITL (TCP, or a Unix-domain socket at ``unix_path``) with a
+    MAVLink 2 parser; sysid 1, compid 1 (the autopilot)."""
 
-    def __init__(self, host: str = "127.0.0.1", port: int = 4560, connect_timeout: float = 30.0) -> None:
+    def __init__(
+        self,
+        host: str = "127.0.0.1",
+        port: int = 4560,
+        connect_timeout: float = 30.0,
+        unix_path: str | None = None,
+    ) -> None:
         self.host, self.port = host, port
+        where = f"unix:{unix_path}" if unix_path else f"{host}:{port}"
         deadline = time.monotonic() + connect_timeout
-        last: OSError | None = None
         while True:
             try:
-                self.sock = socket.create_connection((host, port), timeout=2.0)
+                self.sock = _connect(host, port, unix_path)
                 break
             except OSError as exc:  # the SITL may still be starting: retry until the deadline
-                last = exc
                 if time.monotonic() > deadline:
-                    raise SimLinkError(f"cannot connect to the SITL at {host}:{port}: {last}") from exc
+                    raise SimLinkError(f"cannot connect to the SITL at {where}: {exc}") from exc
                 time.sleep(0.05)
-        self.sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        if self.sock.family == socket.AF_INET:
+            self.sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         self._timeout = 5.0
         kernel_timeout(self.sock, self._timeout)
         self.mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)

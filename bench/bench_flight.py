@@ -2,8 +2,9 @@
 
 1. Loop speed: the hover mission through the two real processes at --speed max: real-time factor
    (simulated / wall seconds, with the SITL's own lockstep figure) and the CPU time each process
-   spent per frame (each reports its own at exit); 60 s on the ground with the two processes on one
-   CPU and on two; then the per-frame cost of the pieces of the autopilot's loop.
+   spent per frame (each reports its own at exit), on one CPU and unpinned, over a Unix-domain
+   socket and over TCP loopback; 60 s on the ground the same ways; then the per-frame cost of the
+   pieces of the autopilot's loop.
 2. Velocity step 0 -> 5 m/s in offboard mode on the SITL (default sensor noise): the autopilot's own
    code driven in this process against the real ``heli-sitl sim`` process, scored on ground truth.
 3. The missions: hover in turbulence, the three paper flights (dash 14 m/s, sideslip 7 m/s, climb
@@ -46,21 +47,25 @@ def _cpu_reports(sitl_out: str, ap_out: str) -> tuple[float | None, float | None
 def loop_speed() -> None:
     from heli_sitl.commands.fly_commands import _sitl_summary, fly
 
-    with tempfile.TemporaryDirectory() as tmp:
-        plan = MISSIONS / "hover.plan"
-        t0 = time.perf_counter()
-        res = fly(plan, MISSIONS / "hover.scenario.toml", None, "max", Path(tmp), 200.0)
-        wall = time.perf_counter() - t0
-        summary = _sitl_summary(Path(tmp) / "sitl.out")
-        cpu_s, cpu_a = _cpu_reports(
-            (Path(tmp) / "sitl.out").read_text(), (Path(tmp) / "autopilot.out").read_text()
+    print("1. loop speed (hover mission in turbulence, --speed max, GCS link, flight log and truth on)")
+    for pin, tcp in ((True, False), (False, False), (True, True)):
+        with tempfile.TemporaryDirectory() as tmp:
+            plan = MISSIONS / "hover.plan"
+            t0 = time.perf_counter()
+            res = fly(plan, MISSIONS / "hover.scenario.toml", None, "max", Path(tmp), 200.0, pin=pin, tcp=tcp)
+            wall = time.perf_counter() - t0
+            summary = _sitl_summary(Path(tmp) / "sitl.out")
+            cpu_s, cpu_a = _cpu_reports(
+                (Path(tmp) / "sitl.out").read_text(), (Path(tmp) / "autopilot.out").read_text()
+            )
+        sim = summary.get("sim_time_s", res.sim_s)
+        where = ("one CPU shared" if pin else "unpinned") + (", TCP loopback" if tcp else ", Unix socket")
+        print(f"   {where}: flight ok: {res.ok} {res.reason}")
+        print(
+            f"     simulated {sim:.1f} s in {wall:.1f} s wall, start-up included: {sim / wall:.1f}x real time"
         )
-    sim = summary.get("sim_time_s", res.sim_s)
-    print("1. loop speed (hover mission in turbulence, two processes on one CPU, --speed max)")
-    print(f"   flight ok: {res.ok} {res.reason}")
-    print(f"   simulated {sim:.1f} s in {wall:.1f} s wall, start-up included: {sim / wall:.1f}x real time")
-    print(f"   in lockstep (the SITL's figure, start-up excluded): {summary.get('rtf')}x real time")
-    print(f"   CPU per 4 ms frame: SITL {cpu_s} us, autopilot {cpu_a} us (GCS link, flight log and truth on)")
+        print(f"     in lockstep (the SITL's figure, start-up excluded): {summary.get('rtf')}x real time")
+        print(f"     CPU per 4 ms frame: SITL {cpu_s} us, autopilot {cpu_a} us")
     steady_state()
     frame_costs()
 
@@ -70,21 +75,22 @@ SITL_CMD = (sys.executable, "-m", "heli_sitl", "sim", "--port", "0", "--speed", 
 SITL_CMD += ("--no-zenoh", "--quiet")
 
 
-def _pair(duration: float, pin: bool) -> tuple[float, dict, float | None]:
-    """SITL (--duration) and autopilot (no GCS), the vehicle idle on the ground: (rtf, summary, AP us)."""
+def _pair(duration: float, pin: bool, tcp: bool = False) -> tuple[float, dict, float | None]:
+    """SITL (--duration) and autopilot (no GCS), the vehicle idle on the ground: (rtf, summary, AP us);
+    linked over TCP loopback with ``tcp``, else over a Unix-domain socket."""
     from heli_sitl.commands.fly_commands import _sitl_port, _sitl_summary, _start, shared_cpu
 
     cpu = shared_cpu() if pin else None
     with tempfile.TemporaryDirectory() as tmp:
         out, ap_out = Path(tmp) / "sitl.out", Path(tmp) / "autopilot.out"
-        sitl = _start([*SITL_CMD, "--duration", str(duration)], out, cpu)
+        link = [] if tcp else ["--unix", str(Path(tmp) / "sitl.sock")]
+        sitl = _start([*SITL_CMD, "--duration", str(duration), *link], out, cpu)
         port = _sitl_port(out, sitl)
         ap_cmd = [
             sys.executable,
             "-m",
             "autopilot",
-            "--port",
-            str(port),
+            *(link or ["--port", str(port)]),
             "--no-gcs",
             "--connect-timeout",
             "5",
@@ -100,8 +106,9 @@ def _pair(duration: float, pin: bool) -> tuple[float, dict, float | None]:
 
 def steady_state() -> None:
     """60 s on the ground in lockstep: one CPU shared (as ``heli-sitl fly`` runs) and two CPUs."""
-    for pin, label in ((True, "one CPU shared"), (False, "two CPUs")):
-        rtf, s, cpu_a = _pair(60.0, pin)
+    for pin, tcp in ((True, False), (False, False), (True, True), (False, True)):
+        label = ("one CPU shared" if pin else "two CPUs") + (", TCP loopback" if tcp else ", Unix socket")
+        rtf, s, cpu_a = _pair(60.0, pin, tcp)
         print(f"   steady state on the ground, {label}: {rtf:.1f}x real time in lockstep; CPU per frame:")
         print(f"     SITL {s.get('cpu_us_per_step')} us, autopilot {cpu_a} us (no GCS link, no log)")
 

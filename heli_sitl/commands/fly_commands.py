@@ -18,6 +18,7 @@ os.environ.setdefault("MAVLINK_DIALECT", "common")
 import json
 import math
 import re
+import shutil
 import socket
 import subprocess
 import sys
@@ -51,6 +52,11 @@ def add_parser(sub, name: str) -> None:
         "--no-pin",
         action="store_true",
         help="let the SITL and the autopilot run on any CPU (default: both share one)",
+    )
+    p.add_argument(
+        "--tcp",
+        action="store_true",
+        help="link the SITL and the autopilot over TCP loopback (default: a Unix-domain socket)",
     )
     p.add_argument("--write-baseline", metavar="WHY", help="store this flight's metrics as the new baseline")
     p.set_defaults(func=run)
@@ -211,12 +217,13 @@ def _stop(proc: subprocess.Popen | None) -> None:
 
 
 def _sitl_port(out: Path, proc: subprocess.Popen, timeout: float = 60.0) -> int:
+    """The SITL's TCP port once it listens (0 on a Unix-domain socket)."""
     end = time.monotonic() + timeout
     while time.monotonic() < end:
         text = out.read_text() if out.exists() else ""
-        m = re.search(r"listening on [\d.]+:(\d+)", text)
+        m = re.search(r"listening on (?:[\d.]+:(\d+)|unix:)", text)
         if m:
-            return int(m.group(1))
+            return int(m.group(1) or 0)
         if proc.poll() is not None:
             raise CliError(
                 f"the SITL exited at start: {text.strip().splitlines()[-1] if text.strip() else ''}"
@@ -233,10 +240,13 @@ def fly(
     log_dir: Path,
     max_sim_s: float,
     pin: bool = True,
+    tcp: bool = False,
 ) -> FlightResult:
     """Fly ``plan``: both processes started and stopped here; the flight log lands in ``log_dir``.
 
     With ``pin`` the SITL and the autopilot share one CPU (the lockstep hand-off is fastest there).
+    The two talk over a Unix-domain socket in a private temporary directory, or with ``tcp`` over
+    TCP loopback as an external autopilot would (docs/sim.md, "Transport").
     """
     from autopilot.mission import read_plan
 
@@ -259,6 +269,11 @@ def fly(
         sitl_cmd += ["--scenario", str(scenario)]
     if seed is not None:
         sitl_cmd += ["--seed", str(seed)]
+    sock_dir = None if tcp else Path(tempfile.mkdtemp(prefix="heli-sitl-"))
+    link: list[str] = []
+    if sock_dir is not None:
+        link = ["--unix", str(sock_dir / "sitl.sock")]
+        sitl_cmd += link
     gcs = _Gcs()
     sitl = ap = None
     res = FlightResult(ok=False, log_dir=log_dir)
@@ -267,7 +282,7 @@ def fly(
         sitl = _start(sitl_cmd, log_dir / "sitl.out", cpu)
         port = _sitl_port(log_dir / "sitl.out", sitl)
         ap_cmd = [
-            sys.executable, "-m", "autopilot", "--port", str(port), "--gcs-bind", "0",
+            sys.executable, "-m", "autopilot", *(link or ["--port", str(port)]), "--gcs-bind", "0",
             "--gcs-target", f"127.0.0.1:{gcs.port}", "--log", str(log_dir), "--log-truth", "--gcs-sync",
         ]  # fmt: skip
         ap = _start(ap_cmd, log_dir / "autopilot.out", cpu)
@@ -333,6 +348,8 @@ def fly(
         _stop(ap)
         _stop(sitl)
         gcs.sock.close()
+        if sock_dir is not None:
+            shutil.rmtree(sock_dir, ignore_errors=True)
 
 
 def run(args) -> int:
@@ -360,7 +377,9 @@ def run(args) -> int:
         log_dir = Path(tmp.name)
     try:
         try:
-            res = fly(plan, scenario, args.seed, args.speed, log_dir, max_sim, pin=not args.no_pin)
+            res = fly(
+                plan, scenario, args.seed, args.speed, log_dir, max_sim, pin=not args.no_pin, tcp=args.tcp
+            )
         except MissionError as exc:
             raise CliError(str(exc)) from exc
         data = events = None

@@ -19,6 +19,10 @@ def add_parser(sub: Any, name: str) -> None:
         p.add_argument("--port", type=int, default=4560, help="TCP port (default 4560; 0: any free port)")
         p.add_argument("--instance", type=int, default=0, help="adds N to the port (several vehicles)")
         p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
+        p.add_argument(
+            "--unix", metavar="PATH",
+            help="listen on a Unix-domain socket at PATH instead of TCP (an autopilot on this machine)",
+        )  # fmt: skip
         p.add_argument("--sysid", type=int, default=1, help="MAVLink system id of the SITL (default 1)")
         p.add_argument("--compid", type=int, default=51, help="MAVLink component id of the SITL (default 51)")
         p.add_argument("--vehicle", metavar="FILE", help="vehicle TOML (default: bundled HeLion)")
@@ -121,12 +125,16 @@ def cmd_sim(args: argparse.Namespace) -> int:
         if not (math.isfinite(args.csv_rate) and args.csv_rate > 0):
             raise CliError("--csv-rate must be positive")
         csv_every = max(1, round(1.0 / (args.csv_rate * period)))
+    unix = Path(args.unix) if args.unix else None
+    if unix is not None and not unix.resolve().parent.is_dir():
+        raise CliError(f"--unix {unix}: the directory does not exist")
     for path in (args.tlog, args.csv):
         if path is not None and not Path(path).resolve().parent.is_dir():
             raise CliError(f"{path}: the directory does not exist")
     opts = ServerOptions(
         host=args.host,
         port=port,
+        unix_path=unix,
         sysid=args.sysid,
         compid=args.compid,
         speed=speed,
@@ -146,7 +154,8 @@ def cmd_sim(args: argparse.Namespace) -> int:
     try:
         server.bind()
     except OSError as exc:
-        raise CliError(f"cannot listen on {args.host}:{port} ({exc.strerror or exc})") from None
+        where = f"unix:{unix}" if unix is not None else f"{args.host}:{port}"
+        raise CliError(f"cannot listen on {where} ({exc.strerror or exc})") from None
     summary = run_server(server)
     print("heli-sitl sim: summary " + json.dumps(summary), file=sys.stderr, flush=True)
     return 0

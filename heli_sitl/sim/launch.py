@@ -13,7 +13,10 @@ from typing import Any
 
 
 class SimProcess:
-    """A ``heli-sitl sim`` process on a free port: ``.port`` once it listens, ``.stop()`` -> summary."""
+    """A ``heli-sitl sim`` process on a free port: ``.port`` once it listens, ``.stop()`` -> summary.
+
+    With ``--unix PATH`` among ``args`` it listens on that Unix-domain socket instead (``.port`` 0).
+    """
 
     def __init__(self, *args: str, timeout: float = 60.0, cpu: int | None = None) -> None:
         cmd = [sys.executable, "-m", "heli_sitl", "sim", "--port", "0", "--quiet", *args]
@@ -24,10 +27,10 @@ class SimProcess:
         self._cond = threading.Condition()
         self._reader = threading.Thread(target=self._read, daemon=True)
         self._reader.start()
-        line = self.wait_for(r"listening on [\d.]+:(\d+)", timeout)
-        m = re.search(r"listening on [\d.]+:(\d+)", line)
+        listening = r"listening on (?:[\d.]+:(\d+)|unix:)"
+        m = re.search(listening, self.wait_for(listening, timeout))
         assert m is not None
-        self.port = int(m.group(1))
+        self.port = int(m.group(1) or 0)
 
     def _read(self) -> None:
         assert self.proc.stdout is not None

@@ -38,6 +38,7 @@ DEFAULT_STATE_INTERVAL_US = 20000  # HIL_STATE_QUATERNION when asked with interv
 class ServerOptions:
     host: str = "127.0.0.1"
     port: int = 4560  # 0: any free port (printed)
+    unix_path: Path | None = None  # listen on this Unix-domain socket instead of TCP (a local pair)
     sysid: int = 1
     compid: int = 51
     speed: float | None = None  # None: as fast as possible
@@ -183,21 +184,35 @@ class SitlServer:
         return d
 
     def bind(self) -> int:
-        """Open the listening socket; returns the port."""
-        ls = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-        ls.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        ls.bind((self.options.host, self.options.port))
+        """Open the listening socket; returns the port (0 on a Unix-domain socket)."""
+        path = self.options.unix_path
+        if path is not None:
+            if path.is_socket():  # left by a run that was killed
+                path.unlink()
+            ls = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+            ls.bind(str(path))
+            self.port = 0
+        else:
+            ls = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+            ls.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            ls.bind((self.options.host, self.options.port))
+            self.port = ls.getsockname()[1]
         ls.listen(2)
         self.listener = ls
-        self.port = ls.getsockname()[1]
         return self.port
+
+    @property
+    def address(self) -> str:
+        """Where the SITL listens: ``HOST:PORT`` or ``unix:PATH``."""
+        path = self.options.unix_path
+        return f"unix:{path}" if path is not None else f"{self.options.host}:{self.port}"
 
     def serve(self) -> dict[str, Any]:
         """Run until stopped or the duration is flown; returns the summary."""
         if self.listener is None:
             self.bind()
         self._say(
-            f"listening on {self.options.host}:{self.port} (vehicle id {self.options.vehicle_id}, "
+            f"listening on {self.address} (vehicle id {self.options.vehicle_id}, "
             f"seed {self.seed}, speed {self.options.speed or 'max'})"
         )
         try:
@@ -240,12 +255,13 @@ class SitlServer:
         if self.sock is not None:
             self._say("a new client replaces the connected one")
             self._detach()
-        conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        if conn.family == socket.AF_INET:
+            conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         conn.settimeout(self.options.resend_s)
         self.sock = conn
         self.stats["connections"] += 1
         self.mav = mio.link(self.options.sysid, self.options.compid)  # fresh parser state
-        self._say(f"client connected from {addr[0]}:{addr[1]}")
+        self._say(f"client connected from {addr[0]}:{addr[1]}" if addr else "client connected")
         self._pace_wall, self._pace_us = time.perf_counter(), self.sim.t_us
         self._send(self._frame_bufs)  # the pending frame at once (frozen time resumes here)
 
@@ -274,6 +290,9 @@ class SitlServer:
         if self.listener is not None:
             self.listener.close()
             self.listener = None
+            path = self.options.unix_path
+            if path is not None and path.is_socket():
+                path.unlink()
         if self.tlog is not None:
             self.tlog.close()
         if self.options.csv is not None:

@@ -1,12 +1,22 @@
 """Navigation filter: an error-state extended Kalman filter on IMU, GPS, barometer and magnetometer.
 
-Nominal state (16): attitude quaternion q (w, x, y, z, body to NED), NED velocity v [m/s], NED
+Nominal state (20): attitude quaternion q (w, x, y, z, body to NED), NED velocity v [m/s], NED
 position p [m] about the origin (the first GPS fix), gyro bias b_g [rad/s], accelerometer bias b_a
-[m/s^2]. Error state (15): body-frame attitude error dtheta (R_true = R (I + [dtheta]x)), dv, dp,
-db_g, db_a, with covariance P.
+[m/s^2], the GPS position error b_p [m] (NED) and the barometer's altitude error b_b [m]. Error
+state (19): body-frame attitude error dtheta (R_true = R (I + [dtheta]x)), dv, dp, db_g, db_a,
+db_p, db_b, with covariance P.
 
 - Prediction at every IMU sample (250 Hz): strapdown integration of the bias-corrected gyro and
   accelerometer, P = F P F^T + Q with F the first-order error-state transition.
+- Time-correlated measurement errors as states (the augmented-state treatment of coloured
+  measurement noise: Bryson and Henrikson, J. Spacecraft 1968; Groves, *Principles of GNSS,
+  Inertial, and Multisensor Integrated Navigation Systems*, 2nd ed., 14.3): the wander of the GPS
+  fix (multipath, the geometry moving) and the barometer's thermal drift are first-order
+  Gauss-Markov processes, b_k+1 = a b_k + w_k, a = exp(-dt / tau). The fix observes p + b_p, the
+  barometer -p_d + b_b. The origin and the barometer's offset absorb both errors' values at
+  initialisation, so both start near zero and grow towards their stationary sigma. The GPS
+  velocity (Doppler) does not share the wander, so a slow drift of the fix that the integrated
+  velocity does not follow is read as wander, not as motion.
 - GPS position and velocity (5 Hz) arrive ``latency`` seconds after they were valid: the innovation
   is formed against the state stored in a ring buffer at the time of validity, and the correction is
   applied to the current state (the delayed-measurement approximation, errors change slowly).
@@ -33,12 +43,13 @@ import numpy as np
 
 from heli_sitl.model._jit import kernel
 
-N_X = 16
-N_E = 15
+N_X = 20
+N_E = 19
+N_CORE = 15  # the error states the IMU drives (attitude, velocity, position, IMU biases)
 # nominal-state slices
-Q0, V0, P0, BG0, BA0 = 0, 4, 7, 10, 13
+Q0, V0, P0, BG0, BA0, BP0, BB0 = 0, 4, 7, 10, 13, 16, 19
 # error-state slices
-E_TH, E_V, E_P, E_BG, E_BA = 0, 3, 6, 9, 12
+E_TH, E_V, E_P, E_BG, E_BA, E_BP, E_BB = 0, 3, 6, 9, 12, 15, 18
 
 HIST = 128  # ring buffer of past positions/velocities: 128 IMU samples = 0.512 s at 250 Hz
 
@@ -104,9 +115,10 @@ def predict(
     """Strapdown propagation and covariance prediction over ``dt`` [s].
 
     ``noise`` = (gyro white [rad/s], accel white [m/s^2], gyro bias walk [rad/s/sqrt(s)],
-    accel bias walk [m/s^2/sqrt(s)], position walk [m/sqrt(s)]) as standard deviations; ``R``, ``F``,
-    ``T`` are scratch. The position walk lets the position follow the slow wander of the GPS fix
-    without reading it as a velocity or tilt error.
+    accel bias walk [m/s^2/sqrt(s)], GPS wander sigma horizontal, vertical [m], its tau [s],
+    barometer drift sigma [m], its tau [s]); ``R``, ``F``, ``T`` are scratch. The measurement
+    errors (b_p, b_b) are driven by nothing the IMU senses: their block of F is diagonal, a = exp(-dt
+    / tau), and only the core block (N_CORE) is multiplied out.
     """
     wx = gyro[0] - x[BG0]
     wy = gyro[1] - x[BG0 + 1]
@@ -126,9 +138,9 @@ def predict(
     x[V0 + 2] += ad * dt
     quat_mul_rotvec(x[Q0 : Q0 + 4], wx * dt, wy * dt, wz * dt)
 
-    # F = I + A dt with the error-state Jacobian A
-    for i in range(N_E):
-        for j in range(N_E):
+    # F = I + A dt with the error-state Jacobian A (the core block)
+    for i in range(N_CORE):
+        for j in range(N_CORE):
             F[i, j] = 0.0
         F[i, i] = 1.0
     # dtheta_dot = -[w]x dtheta - db_g
@@ -149,31 +161,52 @@ def predict(
         for j in range(3):
             F[E_V + i, E_BA + j] = -R[i, j] * dt
         F[E_P + i, E_V + i] = dt
-    # P <- F P F^T + Q, exploiting nothing but the small size
-    for i in range(N_E):
+    # the measurement errors' transition: a diagonal block, a_k = exp(-dt / tau_k)
+    a_p = math.exp(-dt / noise[6])
+    a_b = math.exp(-dt / noise[8])
+    for i in range(3):
+        x[BP0 + i] *= a_p
+    x[BB0] *= a_b
+    # P <- F P F^T + Q: the core block, the core-to-error cross terms (F_cc P_ce a_e), the error block
+    for i in range(N_CORE):
         for j in range(N_E):
             s = 0.0
-            for k in range(N_E):
+            for k in range(N_CORE):
                 s += F[i, k] * P[k, j]
             T[i, j] = s
-    for i in range(N_E):
-        for j in range(i, N_E):
+    for i in range(N_CORE):
+        for j in range(i, N_CORE):
             s = 0.0
-            for k in range(N_E):
+            for k in range(N_CORE):
                 s += T[i, k] * F[j, k]
             P[i, j] = s
             P[j, i] = s
+        for j in range(N_CORE, N_E):
+            v = T[i, j] * (a_b if j == E_BB else a_p)
+            P[i, j] = v
+            P[j, i] = v
+    for i in range(N_CORE, N_E):
+        ai = a_b if i == E_BB else a_p
+        for j in range(i, N_E):
+            v = P[i, j] * ai * (a_b if j == E_BB else a_p)
+            P[i, j] = v
+            P[j, i] = v
     qg = noise[0] * noise[0] * dt * dt
     qa = noise[1] * noise[1] * dt * dt
     qbg = noise[2] * noise[2] * dt
     qba = noise[3] * noise[3] * dt
-    qp = noise[4] * noise[4] * dt
     for i in range(3):
         P[E_TH + i, E_TH + i] += qg
         P[E_V + i, E_V + i] += qa
-        P[E_P + i, E_P + i] += 0.25 * qa * dt * dt + qp
+        P[E_P + i, E_P + i] += 0.25 * qa * dt * dt
         P[E_BG + i, E_BG + i] += qbg
         P[E_BA + i, E_BA + i] += qba
+    # Gauss-Markov driving noise: sigma^2 (1 - a^2) keeps the stationary variance sigma^2
+    q_ph = noise[4] * noise[4] * (1.0 - a_p * a_p)
+    P[E_BP, E_BP] += q_ph
+    P[E_BP + 1, E_BP + 1] += q_ph
+    P[E_BP + 2, E_BP + 2] += noise[5] * noise[5] * (1.0 - a_p * a_p)
+    P[E_BB, E_BB] += noise[7] * noise[7] * (1.0 - a_b * a_b)
 
 
 @kernel
@@ -217,6 +250,8 @@ def scalar_update(
         x[P0 + i] += K[E_P + i] * innov
         x[BG0 + i] += K[E_BG + i] * innov
         x[BA0 + i] += K[E_BA + i] * innov
+        x[BP0 + i] += K[E_BP + i] * innov
+    x[BB0] += K[E_BB] * innov
     return ratio
 
 
@@ -237,15 +272,20 @@ def fuse_gps(
     PH: np.ndarray,
     ratios: np.ndarray,
 ) -> int:
-    """Six scalar updates (N, E, D position and velocity) against the delayed state; returns rejects."""
+    """Six scalar updates (N, E, D position and velocity) against the delayed state; returns rejects.
+
+    The fix observes the position plus its wander (p + b_p, b_p varying slowly: its current value);
+    the velocity observes v.
+    """
     rejected = 0
     for i in range(3):
         for j in range(N_E):
             H[j] = 0.0
         H[E_P + i] = 1.0
+        H[E_BP + i] = 1.0
         var = var_pos_h if i < 2 else var_pos_v
         # the correction so far moved the current state; apply the same shift to the past state
-        innov = pos[i] - past_p[i]
+        innov = pos[i] - past_p[i] - x[BP0 + i]
         r = scalar_update(x, P, H, innov, var, gate, K, PH)
         ratios[i] = r
         if abs(r) > gate:
@@ -309,11 +349,12 @@ def fuse_down(
     x: np.ndarray, P: np.ndarray, p_d: float, var: float, gate: float, H: np.ndarray, K: np.ndarray,
     PH: np.ndarray,
 ) -> float:  # fmt: skip
-    """Barometric update of the down position [m]."""
+    """Barometric update of the down position [m]: the barometer observes p_d - b_b."""
     for j in range(N_E):
         H[j] = 0.0
     H[E_P + 2] = 1.0
-    return scalar_update(x, P, H, p_d - x[P0 + 2], var, gate, K, PH)
+    H[E_BB] = -1.0
+    return scalar_update(x, P, H, p_d - x[P0 + 2] + x[BB0], var, gate, K, PH)
 
 
 @kernel
@@ -331,12 +372,19 @@ class EstimatorConfig:
     accel_noise: float = 0.35  # m/s^2 per sample (PX4 EKF2_ACC_NOISE); the sensor's white noise is 0.06
     gyro_bias_walk: float = 5e-5  # rad/s/sqrt(s); sensor: 15 deg/h Gauss-Markov, tau 100 s: 1e-5
     accel_bias_walk: float = 3e-4  # m/s^2/sqrt(s); sensor: 0.2 mg Gauss-Markov, tau 100 s: 2.8e-4
-    pos_walk: float = 0.04  # m/sqrt(s): the GPS wander, 0.5 m Gauss-Markov over 300 s: 0.5 sqrt(2/300)
-    gps_pos_h: float = 0.5  # m (PX4 EKF2_GPS_P_NOISE)
-    gps_pos_v: float = 0.8  # m
-    gps_vel: float = 0.1  # m/s
+    # the receiver class's error budget (u-blox NEO-M8N, docs/sim.md): white part of each fix, the
+    # wander within a flight (Gauss-Markov sigma and correlation time), Doppler velocity noise
+    gps_pos_h: float = 0.3  # m white per fix, horizontal (the budget's 0.2 m with a margin)
+    gps_pos_v: float = 0.5  # m vertical (0.4 m)
+    gps_wander_h: float = 0.5  # m Gauss-Markov sigma per horizontal axis
+    gps_wander_v: float = 0.8  # m vertical
+    gps_wander_tau: float = 300.0  # s
+    gps_vel: float = 0.1  # m/s (0.05 m/s horizontal, 0.1 m/s vertical)
     gps_latency: float = 0.1  # s, used when the GPS message carries no time of validity
-    baro: float = 0.3  # m
+    # MS5611 class barometer (docs/sim.md): white noise and the thermal drift within a flight
+    baro: float = 0.3  # m white (0.03 hPa, 0.25 m)
+    baro_drift: float = 0.4  # m Gauss-Markov sigma (0.05 hPa)
+    baro_drift_tau: float = 300.0  # s
     mag_heading: float = 0.05  # rad
     declination: float = 0.0035  # rad, east positive (0.2 deg at the NUS campus, Singapore)
     gate: float = 5.0  # standard deviations
@@ -354,7 +402,10 @@ class Estimator:
     def __init__(self, config: EstimatorConfig | None = None) -> None:
         self.cfg = config or EstimatorConfig()
         c = self.cfg
-        self.noise = np.array([c.gyro_noise, c.accel_noise, c.gyro_bias_walk, c.accel_bias_walk, c.pos_walk])
+        self.noise = np.array([
+            c.gyro_noise, c.accel_noise, c.gyro_bias_walk, c.accel_bias_walk,
+            c.gps_wander_h, c.gps_wander_v, c.gps_wander_tau, c.baro_drift, c.baro_drift_tau,
+        ])  # fmt: skip
         self.x = np.zeros(N_X)
         self.x[Q0] = 1.0
         self.P = np.zeros((N_E, N_E))
@@ -485,7 +536,13 @@ class Estimator:
         if self._n_baro:
             self.baro_offset = self._baro_sum / self._n_baro + ned[2]
         c = self.cfg
-        sd = np.array([c.level_sd] * 2 + [0.1] + [0.3] * 3 + [1.0] * 3 + [0.005] * 3 + [c.accel_bias_sd] * 3)
+        # the measurement errors start at what one fix and the averaged barometer leave unknown (the
+        # origin and the offset took their values at this instant) and grow by their processes
+        n_baro = max(self._n_baro, 1)
+        sd = np.array(
+            [c.level_sd] * 2 + [0.1] + [0.3] * 3 + [1.0] * 3 + [0.005] * 3 + [c.accel_bias_sd] * 3
+            + [c.gps_pos_h] * 2 + [c.gps_pos_v] + [c.baro / math.sqrt(n_baro)]
+        )  # fmt: skip
         self.P[:] = np.diag(sd**2)
         # Levelled from the accelerometer, the tilt error is the horizontal bias over g:
         # dtheta_x = b_y / g, dtheta_y = -b_x / g (still, level; the specific force is (0, 0, -g)).
@@ -519,6 +576,16 @@ class Estimator:
     @property
     def accel_bias(self) -> np.ndarray:
         return self.x[BA0 : BA0 + 3]
+
+    @property
+    def gps_wander(self) -> np.ndarray:
+        """The estimated error of the GPS fix now (NED) [m]."""
+        return self.x[BP0 : BP0 + 3]
+
+    @property
+    def baro_error(self) -> float:
+        """The estimated error of the barometric altitude now [m]."""
+        return float(self.x[BB0])
 
     def std(self) -> np.ndarray:
         """Standard deviations of the error state (the square roots of the covariance diagonal)."""

@@ -265,7 +265,8 @@ def fuse_gps(
     past_v: np.ndarray,
     var_pos_h: float,
     var_pos_v: float,
-    var_vel: float,
+    var_vel_h: float,
+    var_vel_v: float,
     gate: float,
     H: np.ndarray,
     K: np.ndarray,
@@ -299,7 +300,7 @@ def fuse_gps(
             H[j] = 0.0
         H[E_V + i] = 1.0
         innov = vel[i] - past_v[i]
-        r = scalar_update(x, P, H, innov, var_vel, gate, K, PH)
+        r = scalar_update(x, P, H, innov, var_vel_h if i < 2 else var_vel_v, gate, K, PH)
         ratios[3 + i] = r
         if abs(r) > gate:
             rejected += 1
@@ -379,7 +380,8 @@ class EstimatorConfig:
     gps_wander_h: float = 0.5  # m Gauss-Markov sigma per horizontal axis
     gps_wander_v: float = 0.8  # m vertical
     gps_wander_tau: float = 300.0  # s
-    gps_vel: float = 0.1  # m/s (0.05 m/s horizontal, 0.1 m/s vertical)
+    gps_vel_h: float = 0.05  # m/s per axis: the data sheet's velocity accuracy (Doppler)
+    gps_vel_v: float = 0.1  # m/s
     gps_latency: float = 0.1  # s, used when the GPS message carries no time of validity
     # MS5611 class barometer (docs/sim.md): white noise and the thermal drift within a flight
     baro: float = 0.3  # m white (0.03 hPa, 0.25 m)
@@ -496,7 +498,8 @@ class Estimator:
         past_v = self.hist_v[j].copy() if j >= 0 else self.x[V0 : V0 + 3].copy()
         c = self.cfg
         n_rej = fuse_gps(
-            self.x, self.P, ned, vel, past_p, past_v, c.gps_pos_h**2, c.gps_pos_v**2, c.gps_vel**2,
+            self.x, self.P, ned, vel, past_p, past_v, c.gps_pos_h**2, c.gps_pos_v**2,
+            c.gps_vel_h**2, c.gps_vel_v**2,
             c.gate, self._H, self._K, self._PH, self._ratios,
         )  # fmt: skip
         self.last_gps_ratio = float(np.max(np.abs(self._ratios)))

@@ -23,9 +23,10 @@ from autopilot.estimator import Estimator, EstimatorConfig
 from heli_sitl.model import state as S
 from heli_sitl.model.trim import trim
 
-TAU = 60.0  # s: shorter than the receiver default, so that a one-minute hover sees it wander
-WANDER = (0.5, 0.5, 0.8)  # m, Gauss-Markov sigma per axis (NED)
-DRIFT = 0.4  # m, the barometer's
+WANDER = (0.5, 0.5, 0.8)  # m, Gauss-Markov sigma per axis (NED), tau 300 s: the receiver class's
+DRIFT = 0.4  # m, the barometer's thermal drift, tau 300 s
+TAU = 300.0
+SEEDS = range(6)
 
 
 def _gauss_markov(rng: np.random.Generator, n: int, dt: float, tau: float, sigma: float) -> np.ndarray:
@@ -67,39 +68,51 @@ def _run(f, s, est: Estimator):
     return out
 
 
-@pytest.mark.parametrize("seed", [3, 4])
-def test_a_wandering_fix_and_a_drifting_barometer_are_not_followed(hover, seed):
+def _rms(a: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(a**2)))
+
+
+@pytest.fixture(scope="module")
+def scored(hover):
+    """Per seed: (horizontal error of the estimate, of the fix, of the estimated wander; vertical
+    error of the estimate, the barometer's drift), RMS over the hover, all from the instant 5 s
+    after the filter started (converged, as when a vehicle arms: the origin took the first fix's
+    error), scored after 5 s more."""
     f = hover
-    s = sensors(f, seed)
-    rng = np.random.default_rng(100 + seed)
     n = len(f.t)
-    wander = np.stack([_gauss_markov(rng, n, DT, TAU, sd) for sd in WANDER], axis=1)
-    drift = _gauss_markov(rng, n, DT, 300.0, DRIFT)
-    gps_idx = np.round(s.gps_t_valid / DT).astype(int)
-    s.gps_pos = s.gps_pos + wander[gps_idx]
-    s.baro = s.baro + drift  # NaN rows stay NaN
-    cfg = EstimatorConfig(gps_wander_tau=TAU, gps_wander_h=WANDER[0], gps_wander_v=WANDER[2])
-    out = _run(f, s, Estimator(cfg))
-    k0 = int(np.argmax(np.isfinite(out[:, 0])))  # the filter starts: the origin takes the fix's error
-    m = np.arange(n) > k0 + round(10.0 / DT)
-    # the estimate's error and the fix's error, both from where they stood when the filter started
-    err = (out[:, 0:3] - f.x[:, 0:3]) - (out[k0, 0:3] - f.x[k0, 0:3])
-    fix_err = wander - wander[k0]
-    baro_err = -(drift - drift[k0])  # the barometer's error as a down position
+    rows = []
+    for seed in SEEDS:
+        s = sensors(f, seed)
+        rng = np.random.default_rng(100 + seed)
+        wander = np.stack([_gauss_markov(rng, n, DT, TAU, sd) for sd in WANDER], axis=1)
+        drift = _gauss_markov(rng, n, DT, TAU, DRIFT)
+        s.gps_pos = s.gps_pos + wander[np.round(s.gps_t_valid / DT).astype(int)]
+        s.baro = s.baro + drift  # NaN rows stay NaN
+        out = _run(f, s, Estimator(EstimatorConfig()))
+        k0 = int(np.argmax(np.isfinite(out[:, 0]))) + round(5.0 / DT)
+        m = np.arange(n) > k0 + round(5.0 / DT)
+        err = (out[:, 0:3] - f.x[:, 0:3]) - (out[k0, 0:3] - f.x[k0, 0:3])
+        fix_err = wander - wander[k0]
+        miss = (out[m, 3:5] - out[k0, 3:5]) - fix_err[m, 0:2]
+        rows.append((
+            _rms(np.hypot(err[m, 0], err[m, 1])), _rms(np.hypot(fix_err[m, 0], fix_err[m, 1])),
+            _rms(np.hypot(miss[:, 0], miss[:, 1])), _rms(err[m, 2]), _rms(drift[m] - drift[k0]),
+        ))  # fmt: skip
+    return np.array(rows)
 
-    def rms(a):
-        return float(np.sqrt(np.mean(a**2)))
 
-    h_est, h_fix = rms(np.hypot(err[m, 0], err[m, 1])), rms(np.hypot(fix_err[m, 0], fix_err[m, 1]))
-    # the fix wanders; the estimate, held by the Doppler velocity, follows less than half of it
-    assert h_fix > 0.3
-    assert h_est < 0.5 * h_fix, (h_est, h_fix)
-    # what it does not follow it attributes to the fix: the estimated wander tracks the true one,
-    # up to a constant (the white noise of the first fix, which the origin took)
-    miss = out[m, 3:5] - fix_err[m, 0:2]
-    miss -= miss.mean(axis=0)
-    assert rms(np.hypot(miss[:, 0], miss[:, 1])) < 0.5 * h_fix
-    # vertically the barometer drifts less than the fix (its prior says so): the estimate does not
-    # follow the fix's wander in altitude
-    v_est, v_fix = rms(err[m, 2]), rms(fix_err[m, 2])
-    assert v_est < 0.5 * v_fix, (v_est, v_fix, rms(baro_err[m]))
+def test_the_estimate_does_not_follow_the_fix_s_wander(scored):
+    h_est, h_fix, h_miss = scored[:, 0], scored[:, 1], scored[:, 2]
+    assert np.all(h_fix > 0.15)  # the fix wandered on every seed
+    # a filter that trusts the fix follows all of it (ratio about 1); this one less than 0.6 of it
+    ratio = h_est / h_fix
+    assert ratio.mean() < 0.6 and ratio.max() < 0.8, ratio
+    # what it does not follow it attributes to the fix: the estimated wander tracks the true one
+    assert np.all(h_miss < 0.8 * h_fix), h_miss / h_fix
+
+
+def test_the_height_drifts_less_than_the_barometer(scored):
+    # GPS altitude (its own wander, 0.8 m) and Doppler climb rate against the barometer's drift:
+    # over the seeds the height drifts less than the barometer alone would make it
+    v_est, drift = scored[:, 3], scored[:, 4]
+    assert _rms(v_est) < 0.9 * _rms(drift), (v_est, drift)

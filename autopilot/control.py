@@ -32,6 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from autopilot import estimator as E
 from heli_sitl.model import state as S
 from heli_sitl.model._jit import kernel
 from heli_sitl.model.linearize import linearize
@@ -241,6 +242,35 @@ def cascade(
     u[3] = _clip(G[G_PED_FF] * r_sp, -1.0, 1.0)
 
 
+@kernel
+def step_from_state(
+    x: np.ndarray, gyro: np.ndarray, est: np.ndarray, sp: np.ndarray, G: np.ndarray, ist: np.ndarray,
+    ff: np.ndarray, grid_u: np.ndarray, tab_u: np.ndarray, grid_v: np.ndarray, tab_v: np.ndarray,
+    grid_c: np.ndarray, tab_c: np.ndarray, dt: float, u: np.ndarray, diag: np.ndarray,
+    controls: np.ndarray,
+) -> None:  # fmt: skip
+    """One control step from the estimator's nominal state ``x`` and the raw ``gyro``.
+
+    Fills the estimate vector (position, velocity, 3-2-1 Euler angles, bias-corrected body rates),
+    takes the trim feed-forward at the heading-frame speeds and runs :func:`cascade`; the inputs go
+    to ``u`` and to ``controls[0:4]``, with ``controls[4]`` (rotor run) 1.
+    """
+    for k in range(3):
+        est[EST_PN + k] = x[E.P0 + k]
+        est[EST_VN + k] = x[E.V0 + k]
+        est[EST_P + k] = gyro[k] - x[E.BG0 + k]
+    est[EST_PHI], est[EST_THETA], est[EST_PSI] = E.quat_euler(x[E.Q0 : E.Q0 + 4])
+    psi = est[EST_PSI]
+    cpsi, spsi = math.cos(psi), math.sin(psi)
+    u_h = cpsi * est[EST_VN] + spsi * est[EST_VE]
+    v_h = -spsi * est[EST_VN] + cpsi * est[EST_VE]
+    trim_feedforward(u_h, v_h, -est[EST_VD], grid_u, tab_u, grid_v, tab_v, grid_c, tab_c, ff)
+    cascade(est, sp, G, ist, ff, dt, u, diag)
+    for k in range(4):
+        controls[k] = u[k]
+    controls[4] = 1.0
+
+
 # ------------------------------------------------------------------------------------------------------
 # gains from the linear model
 # ------------------------------------------------------------------------------------------------------
@@ -412,11 +442,14 @@ class Controller:
     def reset(self) -> None:
         self.I[:] = 0.0
 
-    def step(self, dt: float) -> np.ndarray:
-        """Inputs from ``self.est`` and ``self.sp`` (filled by the caller) over ``dt`` [s]."""
+    def _refresh_gains(self) -> None:
         if self.params.version != self._version:
             self.G = gain_vector(self.params, self.vehicle, self.col0, self.obs)
             self._version = self.params.version
+
+    def step(self, dt: float) -> np.ndarray:
+        """Inputs from ``self.est`` and ``self.sp`` (filled by the caller) over ``dt`` [s]."""
+        self._refresh_gains()
         est = self.est
         cpsi, spsi = math.cos(est[EST_PSI]), math.sin(est[EST_PSI])
         u_h = cpsi * est[EST_VN] + spsi * est[EST_VE]
@@ -426,4 +459,15 @@ class Controller:
             u_h, v_h, -est[EST_VD], t.grid_u, t.tab_u, t.grid_v, t.tab_v, t.grid_c, t.tab_c, self.ff
         )
         cascade(est, self.sp, self.G, self.I, self.ff, dt, self.u, self.diag)
+        return self.u
+
+    def step_from_state(self, x: np.ndarray, gyro: np.ndarray, dt: float, controls: np.ndarray) -> np.ndarray:
+        """:meth:`step` with ``self.est`` filled from the estimator's nominal state ``x`` and the raw
+        ``gyro`` [rad/s]; the inputs also go to ``controls[0:4]``, and 1 (rotor run) to ``controls[4]``."""
+        self._refresh_gains()
+        t = self.trim
+        step_from_state(
+            x, gyro, self.est, self.sp, self.G, self.I, self.ff, t.grid_u, t.tab_u, t.grid_v, t.tab_v,
+            t.grid_c, t.tab_c, dt, self.u, self.diag, controls,
+        )  # fmt: skip
         return self.u

@@ -131,6 +131,7 @@ class Autopilot:
         est.baro(0.0)
         est.gps(1.2, z3, z3)
         ctl.step(0.004)
+        ctl.step_from_state(est.x, z3, 0.004, np.zeros(5))
 
     # ------------------------------------------------------------------------------------------------
     # sensor input
@@ -573,15 +574,7 @@ class Autopilot:
         if self.phase == Phase.LIFTOFF and self.height() > 0.4:
             self._set_phase(Phase.FLYING)
             self._event("takeoff")
-        ctl = self.ctl
-        e = ctl.est
-        e[0:3] = est.pos
-        e[3:6] = est.vel
-        e[6], e[7], e[8] = est.euler()
-        e[9:12] = self._gyro - est.gyro_bias
-        u = ctl.step(dt)
-        c[0:4] = u
-        c[4] = 1.0
+        self.ctl.step_from_state(est.x, self._gyro, dt, c)
         if self._landing() and self.phase == Phase.FLYING:
             self._detect_touchdown(dt)
 

@@ -177,6 +177,20 @@ def predict(
 
 
 @kernel
+def predict_and_record(
+    x: np.ndarray, P: np.ndarray, gyro: np.ndarray, accel: np.ndarray, dt: float, g: float,
+    noise: np.ndarray, R: np.ndarray, F: np.ndarray, T: np.ndarray, t: float, hist_t: np.ndarray,
+    hist_p: np.ndarray, hist_v: np.ndarray, i: int,
+) -> None:  # fmt: skip
+    """:func:`predict`, then the predicted position and velocity into slot ``i`` of the history."""
+    predict(x, P, gyro, accel, dt, g, noise, R, F, T)
+    hist_t[i] = t
+    for k in range(3):
+        hist_p[i, k] = x[P0 + k]
+        hist_v[i, k] = x[V0 + k]
+
+
+@kernel
 def scalar_update(
     x: np.ndarray,
     P: np.ndarray,
@@ -401,11 +415,11 @@ class Estimator:
         self.t = t
         if dt <= 0.0 or dt > 0.1:
             return
-        predict(self.x, self.P, gyro, accel, dt, self.cfg.g, self.noise, self._R, self._F, self._T)
         i = self._hi
-        self.hist_t[i] = t
-        self.hist_p[i] = self.x[P0 : P0 + 3]
-        self.hist_v[i] = self.x[V0 : V0 + 3]
+        predict_and_record(
+            self.x, self.P, gyro, accel, dt, self.cfg.g, self.noise, self._R, self._F, self._T, t,
+            self.hist_t, self.hist_p, self.hist_v, i,
+        )  # fmt: skip
         self._hi = (i + 1) % HIST
 
     def mag(self, m_body: np.ndarray) -> None:

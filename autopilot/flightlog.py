@@ -13,6 +13,9 @@ from pathlib import Path
 
 import numpy as np
 
+from autopilot.estimator import P0, V0
+from autopilot.modes import Mode
+
 COLUMNS = (
     "t", "mode", "armed", "phase", "seq", "stage",
     "est_n", "est_e", "est_d", "est_vn", "est_ve", "est_vd", "est_phi", "est_theta", "est_psi",
@@ -25,6 +28,7 @@ INDEX = {c: i for i, c in enumerate(COLUMNS)}
 _INTEGER = {"mode", "armed", "phase", "seq", "stage", "leg"}
 # one row, the integer columns as integers and every other value to 7 significant digits
 ROW_FORMAT = ",".join("%d" if c in _INTEGER else "%.7g" for c in COLUMNS) + "\r\n"
+_NO_LEG = (-1,) + (math.nan,) * 7  # the leg columns outside a mission
 
 
 class FlightLog:
@@ -55,23 +59,28 @@ class FlightLog:
         self._n += 1
         if self._n % self.every:
             return
+        # Python floats from each array at once: formatting numpy scalars one by one costs more
         est = ap.est
+        x = est.x.tolist()
         phi, theta, psi = est.euler()
-        leg = ap.mission.leg if ap.mode.name == "MISSION" else None
+        ms = ap.mission
+        leg = ms.leg if ap.mode == Mode.MISSION else None
         if leg is not None:
             tr = leg.track
-            lg = [leg.seq, *tr.a, *tr.b, tr.speed]
+            lg = (leg.seq, *tr.a.tolist(), *tr.b.tolist(), tr.speed)
         else:
-            lg = [-1] + [math.nan] * 7
-        r = [
-            ap.t, int(ap.mode), int(ap.armed), int(ap.phase), ap.mission.current, ap.stage_code(),
-            *est.pos, *est.vel, phi, theta, psi,
-            *ap.ref_pos, *ap.ref_vel, ap.ctl.sp[6],
-            *ap.controls,
-            *lg,
-            *self.truth,
-        ]  # fmt: skip
-        self._fh.write(ROW_FORMAT % tuple(r))
+            lg = _NO_LEG
+        self._fh.write(
+            ROW_FORMAT
+            % (
+                ap.t, int(ap.mode), int(ap.armed), int(ap.phase), ms.current, ap.stage_code(),
+                *x[P0 : P0 + 3], *x[V0 : V0 + 3], phi, theta, psi,
+                *ap.ref_pos.tolist(), *ap.ref_vel.tolist(), float(ap.ctl.sp[6]),
+                *ap.controls.tolist(),
+                *lg,
+                *self.truth.tolist(),
+            )
+        )  # fmt: skip
 
     def close(self) -> None:
         self._fh.close()

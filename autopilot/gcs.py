@@ -94,6 +94,10 @@ class GcsLink:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(bind)
         self.sock.setblocking(False)
+        # asked every sensor frame whether a datagram waits: a poll answers without raising, where an
+        # empty non-blocking recvfrom raises BlockingIOError (twice the cost)
+        self._poller = select.poll()
+        self._poller.register(self.sock, select.POLLIN)
         self.targets: list[tuple[str, int]] = list(targets)
         self.mav = mavlink.MAVLink(None, srcSystem=SYSID, srcComponent=COMPID)
         self.mav.robust_parsing = True
@@ -300,6 +304,8 @@ class GcsLink:
         """Handle the datagrams waiting on the socket, at most DATAGRAM_BUDGET; returns the number of
         GCS heartbeats seen."""
         beats = 0
+        if not self._poller.poll(0):
+            return beats
         for n in range(DATAGRAM_BUDGET + 1):
             if n == DATAGRAM_BUDGET:
                 self.deferred += 1

@@ -121,9 +121,11 @@ class ParamTable:
             self.values[i] = v
         self.defaults = self.values.copy()
         self.version = 0
+        # the values as Python floats by name: read every sensor frame, so kept apart from the array
+        self._by_name: dict[str, float] = dict(zip(INDEX, self.values.tolist(), strict=True))
 
     def __getitem__(self, name: str) -> float:
-        return float(self.values[INDEX[name]])
+        return self._by_name[name]
 
     def set(self, name: str, value: float) -> float:
         """Set ``name`` to ``value`` after checking the name, finiteness and range; returns it."""
@@ -133,6 +135,7 @@ class ParamTable:
         if not math.isfinite(value) or not p.lo <= value <= p.hi:
             raise ParamError(f"{name} = {value} outside [{p.lo}, {p.hi}] {p.unit}")
         self.values[INDEX[name]] = float(value)
+        self._by_name[name] = float(value)
         self.version += 1
         return float(value)
 

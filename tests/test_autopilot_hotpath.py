@@ -1,0 +1,219 @@
+"""The per-frame shortcuts of the autopilot agree with the plain computations they replace: the fused
+control step, the prediction that records its history, the cached parameter values, the flight-log
+row, and the GCS poll that only reads when a datagram waits."""
+
+from __future__ import annotations
+
+import math
+import socket
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).parent))
+from _flight_harness import controller, hold_at
+
+from autopilot import control as C
+from autopilot import estimator as E
+from autopilot.flightlog import COLUMNS, INDEX, FlightLog, read_log
+from autopilot.params import TABLE, ParamError, ParamTable
+from heli_sitl.model.frames import euler_to_quat, quat_to_euler
+
+
+def _state(rng: np.random.Generator) -> np.ndarray:
+    """A nominal estimator state: attitude within 20 degrees of level, any heading, some speed."""
+    x = np.zeros(E.N_X)
+    phi, theta = rng.uniform(-0.35, 0.35, 2)
+    psi = rng.uniform(-math.pi, math.pi)
+    x[E.Q0 : E.Q0 + 4] = euler_to_quat(phi, theta, psi)
+    x[E.V0 : E.V0 + 3] = rng.uniform(-6.0, 6.0, 3)
+    x[E.P0 : E.P0 + 3] = rng.uniform(-50.0, 50.0, 3)
+    x[E.BG0 : E.BG0 + 3] = rng.normal(0.0, 0.01, 3)
+    x[E.BA0 : E.BA0 + 3] = rng.normal(0.0, 0.05, 3)
+    return x
+
+
+def test_step_from_state_is_the_step_on_the_filled_estimate(helion):
+    """Two controllers over 200 steps of random states: one fed the estimate vector filled by hand
+    (Euler angles from heli_sitl's quat_to_euler), the other ``step_from_state``; same inputs,
+    integrators and diagnostics, the rotor-run channel set."""
+    rng = np.random.default_rng(7)
+    a, b = controller(helion), controller(helion)
+    for ctl in (a, b):
+        hold_at(pn=3.0, pe=-2.0, pd=-12.0, psi=0.4)(0.0, ctl.sp)
+    controls = np.full(5, np.nan)
+    for _ in range(200):
+        x = _state(rng)
+        gyro = rng.normal(0.0, 0.3, 3)
+        e = a.est
+        e[0:3] = x[E.P0 : E.P0 + 3]
+        e[3:6] = x[E.V0 : E.V0 + 3]
+        e[6:9] = quat_to_euler(x[E.Q0 : E.Q0 + 4])
+        e[9:12] = gyro - x[E.BG0 : E.BG0 + 3]
+        ua = a.step(0.004).copy()
+        ub = b.step_from_state(x, gyro, 0.004, controls)
+        np.testing.assert_allclose(ub, ua, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(b.est, a.est, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(b.I, a.I, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(b.diag, a.diag, rtol=0, atol=1e-12)
+        assert np.array_equal(controls[:4], ub) and controls[4] == 1.0
+    assert np.any(np.abs(a.I) > 1e-6)  # the integrators did run
+
+
+def test_step_from_state_follows_a_parameter_change(helion):
+    ctl = controller(helion)
+    hold_at(pd=-10.0)(0.0, ctl.sp)
+    x = _state(np.random.default_rng(3))
+    before = ctl.G[C.G_TILT_MAX]
+    ctl.params.set("MPC_TILTMAX_AIR", 12.0)
+    ctl.step_from_state(x, np.zeros(3), 0.004, np.zeros(5))
+    assert ctl.G[C.G_TILT_MAX] == pytest.approx(math.radians(12.0)) != before
+
+
+def test_predict_and_record_is_predict_then_the_history_slot():
+    rng = np.random.default_rng(11)
+    x0 = _state(rng)
+    P0 = np.diag(rng.uniform(0.01, 1.0, E.N_E))
+    noise = np.array([0.01, 0.35, 5e-5, 3e-4, 0.04])
+    gyro, accel = rng.normal(0.0, 0.2, 3), np.array([0.3, -0.2, -9.7])
+    scratch = [np.zeros((3, 3)), np.zeros((E.N_E, E.N_E)), np.zeros((E.N_E, E.N_E))]
+    xa, Pa = x0.copy(), P0.copy()
+    E.predict(xa, Pa, gyro, accel, 0.004, 9.781, noise, *scratch)
+    xb, Pb = x0.copy(), P0.copy()
+    ht, hp, hv = np.full(E.HIST, -1.0), np.zeros((E.HIST, 3)), np.zeros((E.HIST, 3))
+    E.predict_and_record(xb, Pb, gyro, accel, 0.004, 9.781, noise, *scratch, 2.5, ht, hp, hv, 5)
+    assert np.array_equal(xb, xa) and np.array_equal(Pb, Pa)
+    assert ht[5] == 2.5 and np.all(np.delete(ht, 5) == -1.0)
+    assert np.array_equal(hp[5], xa[E.P0 : E.P0 + 3]) and np.array_equal(hv[5], xa[E.V0 : E.V0 + 3])
+    assert not np.any(np.delete(hp, 5, axis=0)) and not np.any(np.delete(hv, 5, axis=0))
+
+
+def test_parameter_reads_follow_the_array_and_every_set():
+    derived = {p.name: 0.25 for p in TABLE if p.default is None}
+    t = ParamTable(derived)
+    for i, p in enumerate(TABLE):
+        assert t[p.name] == float(t.values[i])
+        assert type(t[p.name]) is float
+    t.set("MPC_XY_CRUISE", 7.5)
+    assert t["MPC_XY_CRUISE"] == 7.5 == t.values[[p.name for p in TABLE].index("MPC_XY_CRUISE")]
+    with pytest.raises(ParamError):
+        t.set("MPC_XY_CRUISE", 1e9)
+    assert t["MPC_XY_CRUISE"] == 7.5
+    with pytest.raises(KeyError):
+        t["NO_SUCH_PARAM"]
+
+
+@pytest.fixture(scope="module")
+def flying():
+    """An autopilot on a mission leg, stepped by still sensor frames with seeded noise."""
+    from autopilot import mission as M
+    from autopilot.core import Autopilot
+    from autopilot.modes import Phase
+
+    ap = Autopilot()
+    rng = np.random.default_rng(5)
+    t_us = 0
+
+    def frames(n: int) -> None:
+        nonlocal t_us
+        for _ in range(n):
+            t_us += 4000
+            k = t_us // 4000
+            w = rng.standard_normal(9)
+            if k % 50 == 0:
+                ap.gps(t_us - 100000, 1.3, 103.7, 10.0 + 0.1 * w[1], 0.05 * w[3:6], 3)
+            mag = np.array([0.4, 0.0, -0.1]) + 0.001 * w[6:9] if k % 2 == 0 else None
+            baro = 10.0 + 0.1 * w[2] if k % 5 == 0 else None
+            ap.sensor_frame(t_us, np.array([0.0, 0.0, -9.781]) + 0.05 * w[:3], 0.01 * w[3:6], mag, baro)
+
+    frames(1500)
+    loiter = M.Item(1, M.NAV_LOITER_TIME, params=(100.0, 0.0, 0.0, 0.0), alt=2.0)
+    ap.set_mission([M.Item(0, M.NAV_TAKEOFF, alt=2.0), loiter])
+    assert ap.mission_start(0)[0] == 0
+    ap._set_phase(Phase.FLYING)
+    frames(50)
+    return ap, frames
+
+
+def test_flight_log_rows_hold_the_autopilot_state(flying, tmp_path):
+    """Each row, read back with read_log, equals the state at that frame to 7 significant digits."""
+    ap, frames = flying
+    log = FlightLog(tmp_path, every=1)
+    log.truth[:] = np.arange(9) * 1.5 - 3.0
+    want = []
+    for _ in range(20):
+        frames(1)
+        log.row(ap)
+        leg = ap.mission.leg
+        phi, theta, psi = quat_to_euler(ap.est.q)
+        want.append(
+            [
+                *(ap.t, int(ap.mode), 1, int(ap.phase), ap.mission.current, ap.stage_code()),
+                *(*ap.est.pos, *ap.est.vel, phi, theta, psi, *ap.ref_pos, *ap.ref_vel, ap.ctl.sp[C.SP_PSI]),
+                *(*ap.controls, leg.seq, *leg.track.a, *leg.track.b, leg.track.speed, *log.truth),
+            ]
+        )
+    log.close()
+    rows, _ = read_log(tmp_path)
+    assert rows.shape == (20, len(COLUMNS))
+    np.testing.assert_allclose(rows, np.array(want), rtol=1e-6, atol=1e-9)
+    assert np.all(rows[:, INDEX["leg"]] == 0)
+    text = (tmp_path / "flight.csv").read_bytes().decode().split("\r\n")
+    assert text[0] == ",".join(COLUMNS) and text[-1] == "" and len(text) == 22
+    assert text[1].split(",")[1] == str(int(ap.mode))  # integers as integers
+
+
+def test_flight_log_leg_columns_are_empty_outside_a_mission(flying, tmp_path):
+    from autopilot.modes import Mode
+
+    ap, _ = flying
+    log = FlightLog(tmp_path, every=2)
+    mode = ap.mode
+    ap.mode = Mode.HOLD
+    try:
+        for _ in range(4):
+            log.row(ap)
+    finally:
+        ap.mode = mode
+    log.close()
+    rows, _ = read_log(tmp_path)
+    assert rows.shape[0] == 2
+    assert np.all(rows[:, INDEX["leg"]] == -1)
+    assert np.all(np.isnan(rows[:, INDEX["leg_an"] : INDEX["leg_speed"] + 1]))
+    assert np.all(np.isnan(rows[:, INDEX["tru_n"] :]))
+
+
+def test_gcs_poll_reads_only_what_waits(flying):
+    """Frames with nothing on the socket read nothing; a datagram is handled on the next poll."""
+    from pymavlink.dialects.v20 import common as mavlink
+
+    from autopilot.gcs import GcsLink
+
+    ap, _ = flying
+    station = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    station.bind(("127.0.0.1", 0))
+    station.settimeout(2.0)
+    gcs = GcsLink(ap, bind=("127.0.0.1", 0), targets=(), sync=False)
+    try:
+        for _ in range(5):
+            gcs.poll()
+        assert gcs.datagrams == 0
+        mav = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+        req = mav.command_long_encode(1, 1, mavlink.MAV_CMD_REQUEST_MESSAGE, 0, 148, 0, 0, 0, 0, 0, 0)
+        station.sendto(req.pack(mav), ("127.0.0.1", gcs.port))
+        for _ in range(200):
+            gcs.poll()
+            if gcs.datagrams:
+                break
+        assert gcs.datagrams == 1 and gcs.received == 1
+        parser = mavlink.MAVLink(None)
+        got = []
+        while len(got) < 2:
+            data = station.recv(65536)
+            got += [m.get_type() for m in parser.parse_buffer(data) or []]
+        assert got[:2] == ["COMMAND_ACK", "AUTOPILOT_VERSION"]
+    finally:
+        gcs.sock.close()
+        station.close()

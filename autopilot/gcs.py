@@ -25,6 +25,8 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from autopilot import mission as M
 from autopilot.core import ACCEPTED, DENIED, FAILED, FORCE_MAGIC, UNSUPPORTED, Autopilot
+from autopilot.estimator import P0, V0
+from autopilot.mavframe import Framer
 from autopilot.modes import Mode, decode, mode_from
 from autopilot.params import BY_NAME, TABLE, ParamError
 
@@ -78,6 +80,13 @@ OFFBOARD_FRAMES = (
     mavlink.MAV_FRAME_BODY_OFFSET_NED,
 )  # fmt: skip
 NAMES = [p.name for p in TABLE]
+# the streams sent several times a second, framed without pymavlink's message objects
+ATTITUDE = Framer(mavlink.MAVLink_attitude_message)
+ATTITUDE_QUATERNION = Framer(mavlink.MAVLink_attitude_quaternion_message)
+LOCAL_POSITION_NED = Framer(mavlink.MAVLink_local_position_ned_message)
+GLOBAL_POSITION_INT = Framer(mavlink.MAVLink_global_position_int_message)
+GPS_RAW_INT = Framer(mavlink.MAVLink_gps_raw_int_message)
+VFR_HUD = Framer(mavlink.MAVLink_vfr_hud_message)
 
 
 class GcsLink:
@@ -137,7 +146,17 @@ class GcsLink:
     # --- sending -----------------------------------------------------------------------------------
     def send(self, msg) -> None:
         """To every ground station; while a message is handled, to its sender only (the answer)."""
-        buf = msg.pack(self.mav)
+        self._send_bytes(msg.pack(self.mav))
+
+    def _send_fields(self, framer: Framer, *fields) -> None:
+        """:meth:`send` of a message given by its fields: framed directly (the same bytes as pymavlink's)
+        on an unsigned link, packed by pymavlink when signing."""
+        if self.mav.signing.sign_outgoing:
+            self.send(framer.message(*fields))
+        else:
+            self._send_bytes(framer.pack(self.mav, *fields))
+
+    def _send_bytes(self, buf: bytes) -> None:
         for addr in (self._reply_to,) if self._reply_to is not None else self.targets:
             try:
                 self.sock.sendto(buf, addr)
@@ -176,30 +195,25 @@ class GcsLink:
         lat, lon, alt = ap.geodetic()
         _, _, psi = ap.est.euler()
         hdg = round(math.degrees(psi) % 360.0 * 100) % 36000
-        self.send(
-            self.mav.global_position_int_encode(
-                self._t_ms(), round(lat * 1e7), round(lon * 1e7), round(alt * 1000),
-                round(ap.height() * 1000), round(v[0] * 100), round(v[1] * 100),
-                round(v[2] * 100), hdg,
-            )
+        self._send_fields(
+            GLOBAL_POSITION_INT, self._t_ms(), round(lat * 1e7), round(lon * 1e7), round(alt * 1000),
+            round(ap.height() * 1000), round(v[0] * 100), round(v[1] * 100), round(v[2] * 100), hdg,
         )  # fmt: skip
 
     def _local_position(self) -> None:
         ap = self.ap
         if not ap.est.initialised:
             return
-        p, v = ap.est.pos, ap.est.vel
-        self.send(
-            self.mav.local_position_ned_encode(self._t_ms(), *(float(x) for x in p), *(float(x) for x in v))
-        )
+        x = ap.est.x.tolist()
+        self._send_fields(LOCAL_POSITION_NED, self._t_ms(), *x[P0 : P0 + 3], *x[V0 : V0 + 3])
 
     def _attitude_quaternion(self) -> None:
         ap = self.ap
         if not ap.est.initialised:
             return
         rates = ap._gyro - ap.est.gyro_bias if hasattr(ap, "_gyro") else np.zeros(3)
-        q = [float(x) for x in ap.est.q]  # w, x, y, z: body to NED
-        self.send(self.mav.attitude_quaternion_encode(self._t_ms(), *q, *(float(r) for r in rates)))
+        q = ap.est.q.tolist()  # w, x, y, z: body to NED
+        self._send_fields(ATTITUDE_QUATERNION, self._t_ms(), *q, *rates.tolist())
 
     def sensor_bits(self) -> tuple[int, int, int]:
         """SYS_STATUS (present, enabled, health): a sensor is healthy while its samples arrive."""
@@ -222,11 +236,9 @@ class GcsLink:
         g = self.gps_raw
         if g is None:
             return
-        self.send(
-            self.mav.gps_raw_int_encode(
-                g.time_usec, g.fix_type, g.lat, g.lon, g.alt, g.eph, g.epv, g.vel, g.cog,
-                g.satellites_visible,
-            )
+        self._send_fields(
+            GPS_RAW_INT, g.time_usec, g.fix_type, g.lat, g.lon, g.alt, g.eph, g.epv, g.vel, g.cog,
+            g.satellites_visible,
         )  # fmt: skip
 
     def _vfr_hud(self) -> None:
@@ -242,7 +254,7 @@ class GcsLink:
         throttle = round(50.0 * thrust)
         alt = ap.geodetic()[2]
         hdg = round(math.degrees(psi)) % 360
-        self.send(self.mav.vfr_hud_encode(0.0, gs, hdg, max(0, min(100, throttle)), alt, -float(v[2])))
+        self._send_fields(VFR_HUD, 0.0, gs, hdg, max(0, min(100, throttle)), alt, -float(v[2]))
 
     def _battery(self) -> None:
         # an engine-driven helicopter: the avionics battery is not modelled, so every value is unknown
@@ -279,11 +291,7 @@ class GcsLink:
             return
         phi, theta, psi = ap.est.euler()
         rates = ap._gyro - ap.est.gyro_bias if hasattr(ap, "_gyro") else np.zeros(3)
-        self.send(
-            self.mav.attitude_encode(
-                int(ap.t * 1000) & 0xFFFFFFFF, phi, theta, psi, *(float(r) for r in rates)
-            )
-        )
+        self._send_fields(ATTITUDE, int(ap.t * 1000) & 0xFFFFFFFF, phi, theta, psi, *rates.tolist())
 
     def _ext_state(self) -> None:
         self.send(

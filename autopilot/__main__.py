@@ -90,6 +90,7 @@ def run(args: argparse.Namespace) -> int:
     accel = np.zeros(3)
     gyro = np.zeros(3)
     mag = np.zeros(3)
+    truth = None  # the last HIL_STATE_QUATERNION not yet in the log
     try:
         while True:
             try:
@@ -125,6 +126,12 @@ def run(args: argparse.Namespace) -> int:
                     baro = m.pressure_alt if upd & BARO_ALT_BIT else None
                     controls = ap.sensor_frame(t_us, accel, gyro, mg, baro)
                     link.send_actuators(t_us, controls, ap.armed, int(ap.mode))
+                    if truth is not None:  # only logged: converted once the answer is out
+                        v = truth
+                        n, e, d = geodetic_to_ned(v.lat * 1e-7, v.lon * 1e-7, v.alt * 1e-3, *ap.est.origin)
+                        phi, theta, psi = quat_to_euler(np.asarray(v.attitude_quaternion))
+                        log.truth[:] = (n, e, d, v.vx * 0.01, v.vy * 0.01, v.vz * 0.01, phi, theta, psi)
+                        truth = None
                     if log is not None:  # before the GCS hears of an event (a script may stop us then)
                         log.row(ap)
                     if gcs is not None:
@@ -135,10 +142,8 @@ def run(args: argparse.Namespace) -> int:
                     vel = np.array([m.vn, m.ve, m.vd], dtype=float) * 0.01
                     ap.gps(m.time_usec, m.lat * 1e-7, m.lon * 1e-7, m.alt * 1e-3, vel, m.fix_type)
                 elif mid == mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION and log is not None:
-                    if ap.est.origin is not None:
-                        n, e, d = geodetic_to_ned(m.lat * 1e-7, m.lon * 1e-7, m.alt * 1e-3, *ap.est.origin)
-                        phi, theta, psi = quat_to_euler(np.asarray(m.attitude_quaternion))
-                        log.truth[:] = (n, e, d, m.vx * 0.01, m.vy * 0.01, m.vz * 0.01, phi, theta, psi)
+                    if ap.est.origin is not None:  # kept for after the answer to the frame's HIL_SENSOR
+                        truth = m
     except KeyboardInterrupt:
         pass
     finally:

@@ -176,11 +176,11 @@ class Autopilot:
         fix = self.t - self.sensor_t["gps"] <= P["COM_POS_FS_DELAY"]
         if fix and since is not None and self.t - since > P["HELI_EKF_REJ_T"]:
             return f"GPS rejected {self.t - since:.1f} s"
-        sd = est.std()
-        eph = math.hypot(sd[6], sd[7])
+        sd_n, sd_e, sd_vn, sd_ve = est.horizontal_std()
+        eph = math.hypot(sd_n, sd_e)
         if eph > P["COM_POS_FS_EPH"]:
             return f"eph {eph:.1f} m"
-        evh = math.hypot(sd[3], sd[4])
+        evh = math.hypot(sd_vn, sd_ve)
         if evh > P["COM_VEL_FS_EVH"]:
             return f"evh {evh:.1f} m/s"
         return ""

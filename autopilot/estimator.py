@@ -319,6 +319,16 @@ def fuse_heading(
 
 
 @kernel
+def fuse_mag(
+    x: np.ndarray, P: np.ndarray, m: np.ndarray, declination: float, var: float, gate: float, H: np.ndarray,
+    K: np.ndarray, PH: np.ndarray,
+) -> float:  # fmt: skip
+    """:func:`fuse_heading` of the :func:`mag_heading` of the body-frame field ``m``."""
+    psi_m = mag_heading(x[Q0 : Q0 + 4], m, declination)
+    return fuse_heading(x, P, psi_m, var, gate, H, K, PH)
+
+
+@kernel
 def fuse_down(
     x: np.ndarray, P: np.ndarray, p_d: float, var: float, gate: float, H: np.ndarray, K: np.ndarray,
     PH: np.ndarray,
@@ -335,6 +345,17 @@ def _diag_sqrt(P: np.ndarray, out: np.ndarray) -> None:
     """out <- sqrt(max(diag(P), 0))."""
     for i in range(out.shape[0]):
         out[i] = math.sqrt(max(P[i, i], 0.0))
+
+
+@kernel
+def _horizontal_sd(P: np.ndarray) -> tuple[float, float, float, float]:
+    """The north and east entries of :func:`_diag_sqrt` for position and velocity."""
+    return (
+        math.sqrt(max(P[E_P, E_P], 0.0)),
+        math.sqrt(max(P[E_P + 1, E_P + 1], 0.0)),
+        math.sqrt(max(P[E_V, E_V], 0.0)),
+        math.sqrt(max(P[E_V + 1, E_V + 1], 0.0)),
+    )
 
 
 @dataclass
@@ -429,9 +450,9 @@ class Estimator:
             self._n_mag += 1
             self._try_init()
             return
-        psi_m = mag_heading(self.x[Q0 : Q0 + 4], m_body, self.cfg.declination)
-        r = fuse_heading(
-            self.x, self.P, psi_m, self.cfg.mag_heading**2, self.cfg.gate, self._H, self._K, self._PH
+        c = self.cfg
+        r = fuse_mag(
+            self.x, self.P, m_body, c.declination, c.mag_heading**2, c.gate, self._H, self._K, self._PH
         )
         self._count("mag", r)
 
@@ -539,6 +560,10 @@ class Estimator:
         out = np.empty(N_E)
         _diag_sqrt(self.P, out)
         return out
+
+    def horizontal_std(self) -> tuple[float, float, float, float]:
+        """Standard deviations (north, east position [m]; north, east velocity [m/s]), as :meth:`std`."""
+        return _horizontal_sd(self.P)
 
     def converged(self) -> tuple[bool, str]:
         """(ok, reason): the filter runs, has GPS, and its attitude, velocity and position are known."""

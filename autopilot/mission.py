@@ -213,6 +213,9 @@ class Track:
         d = self.b - self.a
         self.length = float(np.linalg.norm(d))
         self.unit = d / self.length if self.length > 1e-9 else np.zeros(3)
+        # the start point and direction as floats for step (a track is never moved once made)
+        self._a = tuple(np.asarray(self.a, dtype=float).tolist())
+        self._unit = tuple(self.unit.tolist())
         # vertical speed limit scales the speed along a climbing or descending line
         if abs(self.unit[2]) > 1e-9:
             lim = self.v_up if self.unit[2] < 0 else self.v_dn
@@ -232,7 +235,9 @@ class Track:
         if self.s >= self.length:
             self.v = 0.0
         self.acc = (self.v - v_prev) / dt if dt > 0 else 0.0
-        return self.a + self.unit * self.s, self.unit * self.v
+        # elementwise in Python floats (the same products and sums as numpy's, fewer array operations)
+        (a0, a1, a2), (u0, u1, u2), s, v = self._a, self._unit, self.s, self.v
+        return np.array((a0 + u0 * s, a1 + u1 * s, a2 + u2 * s)), np.array((u0 * v, u1 * v, u2 * v))
 
     def accel_ned(self) -> np.ndarray:
         return self.unit * self.acc

@@ -43,6 +43,31 @@ E_TH, E_V, E_P, E_BG, E_BA = 0, 3, 6, 9, 12
 HIST = 128  # ring buffer of past positions/velocities: 128 IMU samples = 0.512 s at 250 Hz
 
 
+def _f_pattern() -> tuple[np.ndarray, np.ndarray]:
+    """Columns of each row of the error-state transition F (:func:`predict`) that can be non-zero, in
+    increasing order: attitude rows the attitude and their gyro bias; velocity rows the attitude,
+    themselves and the accelerometer biases; position rows their velocity and themselves; bias rows
+    themselves."""
+    rows = []
+    for i in range(N_E):
+        if i < E_V:
+            cols = [E_TH, E_TH + 1, E_TH + 2, E_BG + i]
+        elif i < E_P:
+            cols = [E_TH, E_TH + 1, E_TH + 2, i, E_BA, E_BA + 1, E_BA + 2]
+        elif i < E_BG:
+            cols = [E_V + i - E_P, i]
+        else:
+            cols = [i]
+        rows.append(cols)
+    nz = np.zeros((N_E, max(len(c) for c in rows)), dtype=np.int64)
+    for i, cols in enumerate(rows):
+        nz[i, : len(cols)] = cols
+    return nz, np.array([len(c) for c in rows], dtype=np.int64)
+
+
+F_NZ, F_NZ_COUNT = _f_pattern()
+
+
 @kernel
 def quat_R(q: np.ndarray, R: np.ndarray) -> None:
     """Rotation matrix body to NED from the quaternion (w, x, y, z) into ``R``."""
@@ -149,17 +174,22 @@ def predict(
         for j in range(3):
             F[E_V + i, E_BA + j] = -R[i, j] * dt
         F[E_P + i, E_V + i] = dt
-    # P <- F P F^T + Q, exploiting nothing but the small size
+    # P <- F P F^T + Q over the entries F can have apart from zero (F_NZ): the same products summed
+    # in the same order as the full products, whose other terms are exact zeros
     for i in range(N_E):
+        n = F_NZ_COUNT[i]
         for j in range(N_E):
             s = 0.0
-            for k in range(N_E):
+            for m in range(n):
+                k = F_NZ[i, m]
                 s += F[i, k] * P[k, j]
             T[i, j] = s
-    for i in range(N_E):
-        for j in range(i, N_E):
+    for j in range(N_E):
+        n = F_NZ_COUNT[j]
+        for i in range(j + 1):
             s = 0.0
-            for k in range(N_E):
+            for m in range(n):
+                k = F_NZ[j, m]
                 s += T[i, k] * F[j, k]
             P[i, j] = s
             P[j, i] = s

@@ -290,3 +290,34 @@ def test_framer_refuses_too_few_fields():
 
     with pytest.raises(TypeError):
         Framer(mavlink.MAVLink_attitude_message).pack(mavlink.MAVLink(None), 1, 0.0)
+
+
+def test_covariance_prediction_is_the_full_product_over_the_transition_pattern():
+    """After one prediction from a random dense covariance: the transition F is zero outside F_NZ,
+    and P equals F P F^T + Q summed term by term in full (every one of the 15 terms, in order)."""
+    rng = np.random.default_rng(21)
+    A = rng.normal(0.0, 0.3, (E.N_E, E.N_E))
+    P0 = A @ A.T + 0.01 * np.eye(E.N_E)
+    x = _state(rng)
+    noise = np.array([0.01, 0.35, 5e-5, 3e-4, 0.04])
+    gyro, accel, dt = rng.normal(0.0, 0.5, 3), np.array([0.8, -0.4, -9.6]), 0.004
+    R, F, T = np.zeros((3, 3)), np.zeros((E.N_E, E.N_E)), np.zeros((E.N_E, E.N_E))
+    P = P0.copy()
+    E.predict(x, P, gyro, accel, dt, 9.781, noise, R, F, T)
+    mask = np.zeros((E.N_E, E.N_E), dtype=bool)
+    for i in range(E.N_E):
+        mask[i, E.F_NZ[i, : E.F_NZ_COUNT[i]]] = True
+    assert not np.any(F[~mask])
+    assert np.count_nonzero(F) > 40  # the pattern is filled: rotation, specific force, biases, dt
+    n = E.N_E
+    FP = [[sum((F[i, k] * P0[k, j] for k in range(n)), 0.0) for j in range(n)] for i in range(n)]
+    want = np.array([[sum((FP[i][k] * F[j, k] for k in range(n)), 0.0) for j in range(n)] for i in range(n)])
+    q = [noise[0] ** 2 * dt * dt, noise[1] ** 2 * dt * dt, noise[2] ** 2 * dt, noise[3] ** 2 * dt]
+    for i in range(3):
+        want[E.E_TH + i, E.E_TH + i] += q[0]
+        want[E.E_V + i, E.E_V + i] += q[1]
+        want[E.E_P + i, E.E_P + i] += 0.25 * q[1] * dt * dt + noise[4] ** 2 * dt
+        want[E.E_BG + i, E.E_BG + i] += q[2]
+        want[E.E_BA + i, E.E_BA + i] += q[3]
+    np.testing.assert_allclose(P, want, rtol=1e-13, atol=1e-16)
+    assert np.array_equal(P, P.T)

@@ -55,7 +55,8 @@ class FlightLog:
 
     def row(self, ap) -> None:
         """Write a row from the autopilot's state every ``every`` calls; events every call."""
-        self.events(ap)
+        if ap.events:
+            self.events(ap)
         self._n += 1
         if self._n % self.every:
             return

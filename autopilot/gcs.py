@@ -399,8 +399,10 @@ class GcsLink:
         if hb is not None and not ap.gcs_lost and t - hb[0] > ap.params["COM_DL_LOSS_T"]:
             if time.monotonic() - hb[1] > LINK_LOSS_WALL_S:
                 ap.gcs_link(lost=True)
-        self._stream_params()
-        self._flush()
+        if self._param_next is not None:
+            self._stream_params()
+        if ap.reached or ap.status or ap.mission.current != self._last_current:  # (most frames: nothing)
+            self._flush()
         if beat and self.sync:
             self._wait_for_gcs()
         up = self._upload

@@ -129,7 +129,7 @@ def run(args: argparse.Namespace) -> int:
                     if truth is not None:  # only logged: converted once the answer is out
                         v = truth
                         n, e, d = geodetic_to_ned(v.lat * 1e-7, v.lon * 1e-7, v.alt * 1e-3, *ap.est.origin)
-                        phi, theta, psi = quat_to_euler(np.asarray(v.attitude_quaternion))
+                        phi, theta, psi = quat_to_euler(v.attitude_quaternion)
                         log.truth[:] = (n, e, d, v.vx * 0.01, v.vy * 0.01, v.vz * 0.01, phi, theta, psi)
                         truth = None
                     if log is not None:  # before the GCS hears of an event (a script may stop us then)

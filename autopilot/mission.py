@@ -240,7 +240,9 @@ class Track:
         return np.array((a0 + u0 * s, a1 + u1 * s, a2 + u2 * s)), np.array((u0 * v, u1 * v, u2 * v))
 
     def accel_ned(self) -> np.ndarray:
-        return self.unit * self.acc
+        u0, u1, u2 = self._unit
+        acc = self.acc
+        return np.array((u0 * acc, u1 * acc, u2 * acc))
 
     @property
     def cruising(self) -> bool:

@@ -422,7 +422,8 @@ def gain_vector(params, vehicle: Vehicle, col0: float, obs: tuple[np.ndarray, np
 
 
 class Controller:
-    """The cascade with its arrays: trim table, gains, integrators; ``step`` is the hot path."""
+    """The cascade with its arrays: trim table, gains, integrators; ``step_from_state`` (the autopilot,
+    each sensor frame) and ``step`` (an estimate vector filled by the caller) are the hot path."""
 
     def __init__(self, vehicle: Vehicle, params) -> None:
         self.vehicle = vehicle

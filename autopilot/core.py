@@ -131,6 +131,7 @@ class Autopilot:
         est.baro(0.0)
         est.gps(1.2, z3, z3)
         ctl.step(0.004)
+        ctl.step_from_state(est.x, z3, 0.004, np.zeros(5))
 
     # ------------------------------------------------------------------------------------------------
     # sensor input
@@ -175,11 +176,11 @@ class Autopilot:
         fix = self.t - self.sensor_t["gps"] <= P["COM_POS_FS_DELAY"]
         if fix and since is not None and self.t - since > P["HELI_EKF_REJ_T"]:
             return f"GPS rejected {self.t - since:.1f} s"
-        sd = est.std()
-        eph = math.hypot(sd[6], sd[7])
+        sd_n, sd_e, sd_vn, sd_ve = est.horizontal_std()
+        eph = math.hypot(sd_n, sd_e)
         if eph > P["COM_POS_FS_EPH"]:
             return f"eph {eph:.1f} m"
-        evh = math.hypot(sd[3], sd[4])
+        evh = math.hypot(sd_vn, sd_ve)
         if evh > P["COM_VEL_FS_EVH"]:
             return f"evh {evh:.1f} m/s"
         return ""
@@ -573,15 +574,7 @@ class Autopilot:
         if self.phase == Phase.LIFTOFF and self.height() > 0.4:
             self._set_phase(Phase.FLYING)
             self._event("takeoff")
-        ctl = self.ctl
-        e = ctl.est
-        e[0:3] = est.pos
-        e[3:6] = est.vel
-        e[6], e[7], e[8] = est.euler()
-        e[9:12] = self._gyro - est.gyro_bias
-        u = ctl.step(dt)
-        c[0:4] = u
-        c[4] = 1.0
+        self.ctl.step_from_state(est.x, self._gyro, dt, c)
         if self._landing() and self.phase == Phase.FLYING:
             self._detect_touchdown(dt)
 

@@ -45,13 +45,37 @@ from heli_sitl.model._jit import kernel
 
 N_X = 20
 N_E = 19
-N_CORE = 15  # the error states the IMU drives (attitude, velocity, position, IMU biases)
 # nominal-state slices
 Q0, V0, P0, BG0, BA0, BP0, BB0 = 0, 4, 7, 10, 13, 16, 19
 # error-state slices
 E_TH, E_V, E_P, E_BG, E_BA, E_BP, E_BB = 0, 3, 6, 9, 12, 15, 18
 
 HIST = 128  # ring buffer of past positions/velocities: 128 IMU samples = 0.512 s at 250 Hz
+
+
+def _f_pattern() -> tuple[np.ndarray, np.ndarray]:
+    """Columns of each row of the error-state transition F (:func:`predict`) that can be non-zero, in
+    increasing order: attitude rows the attitude and their gyro bias; velocity rows the attitude,
+    themselves and the accelerometer biases; position rows their velocity and themselves; the IMU
+    biases' and the measurement errors' rows themselves."""
+    rows = []
+    for i in range(N_E):
+        if i < E_V:
+            cols = [E_TH, E_TH + 1, E_TH + 2, E_BG + i]
+        elif i < E_P:
+            cols = [E_TH, E_TH + 1, E_TH + 2, i, E_BA, E_BA + 1, E_BA + 2]
+        elif i < E_BG:
+            cols = [E_V + i - E_P, i]
+        else:
+            cols = [i]
+        rows.append(cols)
+    nz = np.zeros((N_E, max(len(c) for c in rows)), dtype=np.int64)
+    for i, cols in enumerate(rows):
+        nz[i, : len(cols)] = cols
+    return nz, np.array([len(c) for c in rows], dtype=np.int64)
+
+
+F_NZ, F_NZ_COUNT = _f_pattern()
 
 
 @kernel
@@ -118,7 +142,7 @@ def predict(
     accel bias walk [m/s^2/sqrt(s)], GPS wander sigma horizontal, vertical [m], its tau [s],
     barometer drift sigma [m], its tau [s]); ``R``, ``F``, ``T`` are scratch. The measurement
     errors (b_p, b_b) are driven by nothing the IMU senses: their block of F is diagonal, a = exp(-dt
-    / tau), and only the core block (N_CORE) is multiplied out.
+    / tau) (F_NZ: only the entries F can have apart from zero are multiplied out).
     """
     wx = gyro[0] - x[BG0]
     wy = gyro[1] - x[BG0 + 1]
@@ -138,9 +162,9 @@ def predict(
     x[V0 + 2] += ad * dt
     quat_mul_rotvec(x[Q0 : Q0 + 4], wx * dt, wy * dt, wz * dt)
 
-    # F = I + A dt with the error-state Jacobian A (the core block)
-    for i in range(N_CORE):
-        for j in range(N_CORE):
+    # F = I + A dt with the error-state Jacobian A
+    for i in range(N_E):
+        for j in range(N_E):
             F[i, j] = 0.0
         F[i, i] = 1.0
     # dtheta_dot = -[w]x dtheta - db_g
@@ -166,31 +190,28 @@ def predict(
     a_b = math.exp(-dt / noise[8])
     for i in range(3):
         x[BP0 + i] *= a_p
+        F[E_BP + i, E_BP + i] = a_p
     x[BB0] *= a_b
-    # P <- F P F^T + Q: the core block, the core-to-error cross terms (F_cc P_ce a_e), the error block
-    for i in range(N_CORE):
+    F[E_BB, E_BB] = a_b
+    # P <- F P F^T + Q over the entries F can have apart from zero (F_NZ): the same products summed
+    # in the same order as the full products, whose other terms are exact zeros
+    for i in range(N_E):
+        n = F_NZ_COUNT[i]
         for j in range(N_E):
             s = 0.0
-            for k in range(N_CORE):
+            for m in range(n):
+                k = F_NZ[i, m]
                 s += F[i, k] * P[k, j]
             T[i, j] = s
-    for i in range(N_CORE):
-        for j in range(i, N_CORE):
+    for j in range(N_E):
+        n = F_NZ_COUNT[j]
+        for i in range(j + 1):
             s = 0.0
-            for k in range(N_CORE):
+            for m in range(n):
+                k = F_NZ[j, m]
                 s += T[i, k] * F[j, k]
             P[i, j] = s
             P[j, i] = s
-        for j in range(N_CORE, N_E):
-            v = T[i, j] * (a_b if j == E_BB else a_p)
-            P[i, j] = v
-            P[j, i] = v
-    for i in range(N_CORE, N_E):
-        ai = a_b if i == E_BB else a_p
-        for j in range(i, N_E):
-            v = P[i, j] * ai * (a_b if j == E_BB else a_p)
-            P[i, j] = v
-            P[j, i] = v
     qg = noise[0] * noise[0] * dt * dt
     qa = noise[1] * noise[1] * dt * dt
     qbg = noise[2] * noise[2] * dt
@@ -207,6 +228,20 @@ def predict(
     P[E_BP + 1, E_BP + 1] += q_ph
     P[E_BP + 2, E_BP + 2] += noise[5] * noise[5] * (1.0 - a_p * a_p)
     P[E_BB, E_BB] += noise[7] * noise[7] * (1.0 - a_b * a_b)
+
+
+@kernel
+def predict_and_record(
+    x: np.ndarray, P: np.ndarray, gyro: np.ndarray, accel: np.ndarray, dt: float, g: float,
+    noise: np.ndarray, R: np.ndarray, F: np.ndarray, T: np.ndarray, t: float, hist_t: np.ndarray,
+    hist_p: np.ndarray, hist_v: np.ndarray, i: int,
+) -> None:  # fmt: skip
+    """:func:`predict`, then the predicted position and velocity into slot ``i`` of the history."""
+    predict(x, P, gyro, accel, dt, g, noise, R, F, T)
+    hist_t[i] = t
+    for k in range(3):
+        hist_p[i, k] = x[P0 + k]
+        hist_v[i, k] = x[V0 + k]
 
 
 @kernel
@@ -346,6 +381,16 @@ def fuse_heading(
 
 
 @kernel
+def fuse_mag(
+    x: np.ndarray, P: np.ndarray, m: np.ndarray, declination: float, var: float, gate: float, H: np.ndarray,
+    K: np.ndarray, PH: np.ndarray,
+) -> float:  # fmt: skip
+    """:func:`fuse_heading` of the :func:`mag_heading` of the body-frame field ``m``."""
+    psi_m = mag_heading(x[Q0 : Q0 + 4], m, declination)
+    return fuse_heading(x, P, psi_m, var, gate, H, K, PH)
+
+
+@kernel
 def fuse_down(
     x: np.ndarray, P: np.ndarray, p_d: float, var: float, gate: float, H: np.ndarray, K: np.ndarray,
     PH: np.ndarray,
@@ -363,6 +408,17 @@ def _diag_sqrt(P: np.ndarray, out: np.ndarray) -> None:
     """out <- sqrt(max(diag(P), 0))."""
     for i in range(out.shape[0]):
         out[i] = math.sqrt(max(P[i, i], 0.0))
+
+
+@kernel
+def _horizontal_sd(P: np.ndarray) -> tuple[float, float, float, float]:
+    """The north and east entries of :func:`_diag_sqrt` for position and velocity."""
+    return (
+        math.sqrt(max(P[E_P, E_P], 0.0)),
+        math.sqrt(max(P[E_P + 1, E_P + 1], 0.0)),
+        math.sqrt(max(P[E_V, E_V], 0.0)),
+        math.sqrt(max(P[E_V + 1, E_V + 1], 0.0)),
+    )
 
 
 @dataclass
@@ -454,11 +510,11 @@ class Estimator:
         self.t = t
         if dt <= 0.0 or dt > 0.1:
             return
-        predict(self.x, self.P, gyro, accel, dt, self.cfg.g, self.noise, self._R, self._F, self._T)
         i = self._hi
-        self.hist_t[i] = t
-        self.hist_p[i] = self.x[P0 : P0 + 3]
-        self.hist_v[i] = self.x[V0 : V0 + 3]
+        predict_and_record(
+            self.x, self.P, gyro, accel, dt, self.cfg.g, self.noise, self._R, self._F, self._T, t,
+            self.hist_t, self.hist_p, self.hist_v, i,
+        )  # fmt: skip
         self._hi = (i + 1) % HIST
 
     def mag(self, m_body: np.ndarray) -> None:
@@ -468,9 +524,9 @@ class Estimator:
             self._n_mag += 1
             self._try_init()
             return
-        psi_m = mag_heading(self.x[Q0 : Q0 + 4], m_body, self.cfg.declination)
-        r = fuse_heading(
-            self.x, self.P, psi_m, self.cfg.mag_heading**2, self.cfg.gate, self._H, self._K, self._PH
+        c = self.cfg
+        r = fuse_mag(
+            self.x, self.P, m_body, c.declination, c.mag_heading**2, c.gate, self._H, self._K, self._PH
         )
         self._count("mag", r)
 
@@ -595,6 +651,10 @@ class Estimator:
         out = np.empty(N_E)
         _diag_sqrt(self.P, out)
         return out
+
+    def horizontal_std(self) -> tuple[float, float, float, float]:
+        """Standard deviations (north, east position [m]; north, east velocity [m/s]), as :meth:`std`."""
+        return _horizontal_sd(self.P)
 
     def converged(self) -> tuple[bool, str]:
         """(ok, reason): the filter runs, has GPS, and its attitude, velocity and position are known."""

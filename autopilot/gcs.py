@@ -157,6 +157,10 @@ class GcsLink:
             self._send_bytes(framer.pack(self.mav, *fields))
 
     def _send_bytes(self, buf: bytes) -> None:
+        """One framed message out; the link's sequence number then counts on (packing only reads it,
+        and ground stations count the gaps as lost packets)."""
+        mav = self.mav
+        mav.seq = (mav.seq + 1) % 256
         for addr in (self._reply_to,) if self._reply_to is not None else self.targets:
             try:
                 self.sock.sendto(buf, addr)

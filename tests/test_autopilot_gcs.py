@@ -8,6 +8,7 @@ import os
 os.environ["MAVLINK20"] = "1"
 os.environ.setdefault("MAVLINK_DIALECT", "common")
 
+import itertools
 import math
 import re
 import subprocess
@@ -126,6 +127,16 @@ def test_gcs_link_commands_mission_and_a_flight(link):
     )
     texts = [m.text for m in c.seen if m.get_type() == "STATUSTEXT"]
     assert "Landing detected" in texts and any(t.startswith("Disarmed") for t in texts)
+
+
+def test_the_sequence_number_counts_every_message(link):
+    # MAVLink's per-link sequence number: one more for each message sent, so that a ground station
+    # counts no packet as lost on a lossless link (loopback UDP with a large buffer)
+    link.pump(lambda m: len(link.seen) >= 600, timeout=60)
+    ours = [m for m in link.seen if m.get_srcSystem() == 1 and m.get_srcComponent() == 1]
+    assert len(ours) >= 600
+    steps = {(b.get_seq() - a.get_seq()) % 256 for a, b in itertools.pairwise(ours)}
+    assert steps == {1}, steps
 
 
 def test_takeoff_offboard_setpoint_loss_and_rtl_commands(link):

@@ -189,3 +189,71 @@ def test_accelerometer_turn_on_bias_has_the_calibrated_residual_sigma():
     expected = math.sqrt(imu.accel_turn_on**2 + imu.accel_bias_instability**2 + 0.062**2 / 250)
     assert imu.accel_turn_on == 0.02
     assert np.std(means, axis=0) == pytest.approx([expected] * 3, rel=0.15)
+
+
+def _twins(config: SensorConfig, seed: int) -> tuple[Sensors, Sensors]:
+    home = (1.2966, 103.7764, 25.0)
+    return (Sensors(config, 4000, home, np.random.default_rng(seed)) for _ in range(2))  # type: ignore[return-value]
+
+
+def test_compiled_frame_reads_as_the_per_sensor_methods_draw_for_draw():
+    """:meth:`Sensors.frame` (one compiled call) gives the readings of sample_imu, sample_mag and
+    sample_baro called in the server's order, from the same seed, over several IMU noise blocks."""
+    from heli_sitl.effects import layout as LB
+    from heli_sitl.model import state as S
+    from heli_sitl.model.frames import R_n_b
+    from heli_sitl.sim.sensors import MagConfig
+
+    cfg = SensorConfig(mag=MagConfig(turn_on=0.01))
+    a, b = _twins(cfg, 12)
+    rng = np.random.default_rng(2)
+    x, y, bias = np.zeros(S.N_STATES), np.zeros(S.N_OUT), rng.normal(0.0, 0.01, 6)
+    for k in range(3000):
+        x[:] = rng.normal(size=S.N_STATES)
+        y[:] = rng.normal(size=S.N_OUT)
+        v_ned = rng.normal(size=3)
+        mag, baro, gps = k % 5 < 2, k % 5 == 0, k % 50 == 0
+        if gps:
+            a.record_truth(x[0:3], tuple(v_ned))
+            b.record_truth(x[0:3], tuple(v_ned))
+            assert a.sample_gps(k * 4000) == b.sample_gps(k * 4000)
+        got = b.frame(x, y, bias, v_ned, not gps, mag, baro).copy()
+        if not gps:
+            a.record_truth(x[0:3], tuple(v_ned))
+        gyr = x[S.P : S.R + 1] + bias[LB.B_P : LB.B_R + 1]
+        acc = y[S.O_A_X : S.O_A_Z + 1] + bias[LB.B_AX : LB.B_AZ + 1]
+        assert np.array_equal(got[0:6], a.sample_imu(acc, gyr))
+        if mag:
+            want = a.sample_mag(R_n_b(x[S.PHI], x[S.THETA], x[S.PSI]))
+            assert np.allclose(got[6:9], want, rtol=0, atol=1e-15)
+        if baro:
+            p, alt, temp = a.sample_baro(25.0 - x[S.Z_N])
+            assert (got[9], got[10], got[11], got[12]) == (p, 0.0, alt, temp)
+    assert np.array_equal(a._hist, b._hist) and a._hist_n == b._hist_n == 3000
+
+
+def test_compiled_frame_noise_has_the_configured_sigmas():
+    """White noise of the compiled frame at rest: sigma = N sqrt(f) for the IMU, the configured
+    sigmas for the magnetometer [gauss] and the barometer [hPa] (drift and biases off)."""
+    from heli_sitl.model import state as S
+    from heli_sitl.sim.sensors import BaroConfig, MagConfig
+
+    imu = ImuConfig(
+        gyro_bias_instability=0.0, accel_bias_instability=0.0, gyro_turn_on=0.0, accel_turn_on=0.0
+    )
+    cfg = SensorConfig(imu=imu, mag=MagConfig(noise=0.003), baro=BaroConfig(noise_hpa=0.04, drift_hpa=0.0))
+    s = Sensors(cfg, 4000, (1.2966, 103.7764, 25.0), np.random.default_rng(8))
+    x, y, zero = np.zeros(S.N_STATES), np.zeros(S.N_OUT), np.zeros(6)
+    y[S.O_A_Z] = -9.81
+    v = np.array([s.frame(x, y, zero, np.zeros(3), True, True, True).copy() for _ in range(20000)])
+    f = 250.0
+    assert np.std(v[:, 0:3], axis=0) == pytest.approx([imu.accel_noise_density * math.sqrt(f)] * 3, rel=0.03)
+    assert np.std(v[:, 3:6], axis=0) == pytest.approx([imu.gyro_noise_density * math.sqrt(f)] * 3, rel=0.03)
+    assert np.mean(v[:, 2]) == pytest.approx(-9.81, abs=4 * imu.accel_noise_density * math.sqrt(f / 20000))
+    assert np.std(v[:, 6:9], axis=0) == pytest.approx([0.003] * 3, rel=0.03)
+    assert np.std(v[:, 9]) == pytest.approx(0.04, rel=0.03)
+    # the mean field of a level vehicle heading north is the NED field itself
+    assert np.mean(v[:, 6:9], axis=0) == pytest.approx(cfg.mag.field_ned(), abs=1e-4)
+    # readings are independent frame to frame (white)
+    g = v[:, 3] - v[:, 3].mean()
+    assert abs(np.dot(g[1:], g[:-1]) / np.dot(g, g)) < 0.03

@@ -381,3 +381,36 @@ def test_read_tlog_estimate_states(tmp_path):
     assert rec.column("delta_col")[10] == pytest.approx(0.3)  # NaN: the last good value holds
     assert np.all(np.isnan(rec.column("a_s"))) and rec.accel is None
     assert np.all(rec.extra["rotor_run"] == 1.0) and np.all(rec.extra["armed"] == 1.0)
+
+
+def test_compiled_hil_sensor_framing_is_byte_identical_to_pymavlink():
+    """heli_sitl.sim.wire frames HIL_SENSOR as pymavlink does: any float64 values (rounded to
+    float32), zeros stripped, every sequence number; beyond float32 all values clip to +-3e38."""
+    from heli_sitl.sim import mavlink_io as mio
+    from heli_sitl.sim import wire
+
+    ref = mio.link(1, 51)
+    buf, f32 = np.zeros(128, dtype=np.uint8), np.zeros(1, dtype=np.float32)
+    M = mio.mavlink.MAVLink_hil_sensor_message
+    rng = np.random.default_rng(21)
+    for k in range(600):
+        v = rng.normal(size=13) * 10.0 ** rng.integers(-3, 4, size=13)
+        if k % 9 == 0:
+            v[:] = 0.0
+        if k % 11 == 0:
+            v[int(rng.integers(0, 13))] = [np.nan, np.inf, -np.inf, 1e-40][k % 4]
+        t, f = int(rng.integers(0, 1 << 63)), int(rng.integers(0, 1 << 32))
+        if k % 13 == 0:
+            f = 0
+        seq = ref.seq
+        n = wire.hil_sensor_frame(buf, 0, t, v, f, seq, 1, 51, M.id, M.crc_extra, f32)
+        want = mio.pack(ref, ref.hil_sensor_encode(t, *[float(x) for x in v], f, 0))
+        assert buf[:n].tobytes() == want
+    # a finite value beyond float32: pymavlink refuses it; the server's rule clips all to +-3e38
+    v = np.array([1e39, -1e300, np.inf, 2.0] + [0.5] * 9)
+    n = wire.hil_sensor_frame(buf, 0, 7, v, 3, ref.seq, 1, 51, M.id, M.crc_extra, f32)
+    clipped = [3e38, -3e38, 3e38, 2.0] + [0.5] * 9
+    assert buf[:n].tobytes() == mio.pack(ref, ref.hil_sensor_encode(7, *clipped, 3, 0))
+    assert wire.crc_x25(np.frombuffer(b"123456789", dtype=np.uint8), 0, 8, ord("9")) == mio._crc16(
+        b"123456789"
+    )

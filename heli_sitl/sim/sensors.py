@@ -20,9 +20,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from heli_sitl.effects import layout as LB
+from heli_sitl.model import state as S
 from heli_sitl.model._jit import kernel
 from heli_sitl.model.frames import ned_to_geodetic
-from heli_sitl.sim.environment import isa, isa_altitude
+from heli_sitl.sim.environment import ISA_EXP, ISA_LAPSE, ISA_P0, ISA_T0, isa, isa_altitude
 
 DEG = math.pi / 180.0
 G0 = 9.80665
@@ -174,6 +176,122 @@ def imu_sample(
         out[3 + i] = gyr[i] + c[9 + i] + bias[3 + i] + c[1] * noise[3 + i]
 
 
+# the counters of Sensors._st: IMU noise row used next, stream cursor, truth rows recorded
+ST_ROW, ST_CURSOR, ST_TRUTH = 0, 1, 2
+
+
+@kernel
+def _imu_noise_row(st: np.ndarray, stream: np.ndarray, noise: np.ndarray) -> np.ndarray:
+    """The IMU's next row of 12 standard normals; a spent block is refilled from the stream."""
+    block = noise.shape[0]
+    if st[ST_ROW] == block:
+        k = st[ST_CURSOR]
+        flat = noise.reshape(block * 12)
+        for i in range(block * 12):
+            flat[i] = stream[k + i]
+        st[ST_CURSOR] = k + block * 12
+        st[ST_ROW] = 0
+    row = noise[st[ST_ROW]]
+    st[ST_ROW] += 1
+    return row
+
+
+@kernel
+def _record_truth(st: np.ndarray, hist: np.ndarray, x: np.ndarray, v_ned: np.ndarray) -> None:
+    """This frame's true NED position (x[0:3]) and velocity into the GPS delay line."""
+    i = st[ST_TRUTH] % hist.shape[0]
+    for k in range(3):
+        hist[i, k] = x[k]
+        hist[i, 3 + k] = v_ned[k]
+    st[ST_TRUTH] += 1
+
+
+@kernel
+def _isa_p(h_m: float) -> float:
+    """ISA troposphere static pressure [Pa] at geopotential altitude h [m] (:func:`environment.isa`)."""
+    return ISA_P0 * ((ISA_T0 - ISA_LAPSE * h_m) / ISA_T0) ** ISA_EXP
+
+
+@kernel
+def sensor_frame(
+    x: np.ndarray,
+    y: np.ndarray,
+    sbias: np.ndarray,
+    v_ned: np.ndarray,
+    st: np.ndarray,
+    stream: np.ndarray,
+    noise: np.ndarray,
+    imu_bias: np.ndarray,
+    imu_c: np.ndarray,
+    mag_c: np.ndarray,
+    baro_c: np.ndarray,
+    hist: np.ndarray,
+    record: bool,
+    do_mag: bool,
+    do_baro: bool,
+    values: np.ndarray,
+) -> None:
+    """One sensor frame of the HIL_SENSOR readings into ``values`` (xacc .. temperature, 13).
+
+    The models of :class:`Sensors`, in its draw order: (optionally) the truth recorded for the GPS
+    delay line; the IMU (true specific force ``y[O_A_X:O_A_Z+1]`` and body rates ``x[P:R+1]``,
+    plus the ``sensor_bias`` effect's ``sbias``, then white noise, Gauss-Markov and turn-on
+    biases); if ``do_mag`` the magnetometer (the NED field rotated into body axes by the 3-2-1
+    Euler angles, Eq 2, plus the offset and white noise ``mag_c[6]`` [gauss]); if ``do_baro`` the
+    barometer (ISA pressure at ``baro_c[4]`` - z [m], plus the Gauss-Markov drift and white
+    noise [hPa]). Magnetometer and barometer readings not due keep their last values.
+    ``mag_c`` = (field NED 3, offset 3, sigma); ``baro_c`` = (a, q, sigma, dT, home altitude,
+    drift state).
+    """
+    if record:
+        _record_truth(st, hist, x, v_ned)
+    row = _imu_noise_row(st, stream, noise)
+    acc = np.empty(3)
+    gyr = np.empty(3)
+    for i in range(3):
+        gyr[i] = x[S.P + i] + sbias[LB.B_P + i]
+        acc[i] = y[S.O_A_X + i] + sbias[LB.B_AX + i]
+    out = values[0:6]
+    imu_sample(acc, gyr, row, imu_bias, imu_c, out)
+    if do_mag:
+        s_phi, c_phi = math.sin(x[S.PHI]), math.cos(x[S.PHI])
+        s_th, c_th = math.sin(x[S.THETA]), math.cos(x[S.THETA])
+        s_psi, c_psi = math.sin(x[S.PSI]), math.cos(x[S.PSI])
+        fn, fe, fd = mag_c[0], mag_c[1], mag_c[2]
+        # R_n_b^T f (R_n_b of Eq 2, body to NED)
+        m0 = c_th * c_psi * fn + c_th * s_psi * fe + -s_th * fd
+        m1 = (
+            (s_phi * s_th * c_psi - c_phi * s_psi) * fn
+            + (s_phi * s_th * s_psi + c_phi * c_psi) * fe
+            + s_phi * c_th * fd
+        )
+        m2 = (
+            (c_phi * s_th * c_psi + s_phi * s_psi) * fn
+            + (c_phi * s_th * s_psi - s_phi * c_psi) * fe
+            + c_phi * c_th * fd
+        )
+        values[6] = m0 + mag_c[3]
+        values[7] = m1 + mag_c[4]
+        values[8] = m2 + mag_c[5]
+        if mag_c[6] > 0:
+            k = st[ST_CURSOR]
+            for i in range(3):
+                values[6 + i] = values[6 + i] + mag_c[6] * stream[k + i]
+            st[ST_CURSOR] = k + 3
+    if do_baro:
+        h = baro_c[4] - x[S.Z_N]
+        T = ISA_T0 - ISA_LAPSE * h + baro_c[3]
+        p = _isa_p(h)
+        k = st[ST_CURSOR]
+        baro_c[5] = baro_c[0] * baro_c[5] + baro_c[1] * stream[k]
+        p_hpa = p / 100.0 + baro_c[5] + baro_c[2] * stream[k + 1]
+        st[ST_CURSOR] = k + 2
+        values[9] = p_hpa
+        values[11] = ISA_T0 / ISA_LAPSE * (1.0 - (p_hpa * 100.0 / ISA_P0) ** (1.0 / ISA_EXP))
+        values[12] = T - 273.15
+    values[10] = 0.0
+
+
 def _gm(tau: float, sigma: float, dt: float) -> tuple[float, float]:
     """Gauss-Markov coefficients (a, q) for b_k+1 = a b_k + q n_k."""
     a = math.exp(-dt / tau) if tau > 0 else 0.0
@@ -196,9 +314,17 @@ class GpsFix:
 
 
 class Sensors:
-    """All sensors of one vehicle; ``sample_*`` are called by the server at their rates."""
+    """All sensors of one vehicle; ``sample_*`` are called by the server at their rates.
+
+    Every draw after the constructor's comes, in the order the sensors ask for them, from one
+    stream of standard normals that the Generator fills a block at a time (the same sequence as
+    drawing each when needed): the IMU takes its noise 1024 rows of 12 at once, the magnetometer 3
+    per sample, the barometer 2 and the GPS 9 per report. :meth:`frame` samples the IMU,
+    magnetometer and barometer of one sensor frame in one compiled call (:func:`sensor_frame`).
+    """
 
     BLOCK = 1024  # IMU noise rows drawn at once
+    STREAM = 4 * BLOCK * 12  # standard normals held in the stream buffer
 
     def __init__(
         self,
@@ -231,39 +357,95 @@ class Sensors:
         self.imu_bias = np.concatenate(
             [rng.normal(0.0, imu.accel_bias_instability, 3), rng.normal(0.0, imu.gyro_bias_instability, 3)]
         )
-        self._noise = rng.standard_normal((self.BLOCK, 12))
-        self._row = 0
+        # the stream of standard normals; its first block is the IMU's first
+        self._stream = np.empty(self.STREAM)
+        rng.standard_normal(out=self._stream)
+        self._low = self.STREAM - (self.BLOCK * 12 + 64)  # refill when the cursor passes this
+        self._noise = self._stream[: self.BLOCK * 12].reshape(self.BLOCK, 12).copy()
+        self._st = np.array([0, self.BLOCK * 12, 0], dtype=np.int64)
         self.imu_out = np.zeros(6)
-        # magnetometer
+        # magnetometer: (field NED, offset, sigma)
         self.mag_field = config.mag.field_ned()
-        self.mag_offset = rng.normal(0.0, config.mag.turn_on, 3) if config.mag.turn_on > 0 else np.zeros(3)
-        # barometer
-        self.baro_a, self.baro_q = _gm(
-            config.baro.drift_tau, config.baro.drift_hpa, 1.0 / config.baro.rate_hz
+        mag_on = config.mag.turn_on
+        self.mag_offset = mag_on * self._take(3) if mag_on > 0 else np.zeros(3)
+        self._mag_c = np.concatenate([self.mag_field, self.mag_offset, [config.mag.noise]])
+        # barometer: (a, q, sigma, dT, home altitude, drift)
+        baro_a, baro_q = _gm(config.baro.drift_tau, config.baro.drift_hpa, 1.0 / config.baro.rate_hz)
+        drift = config.baro.drift_hpa * float(self._take(1)[0]) if config.baro.drift_hpa > 0 else 0.0
+        self._baro_c = np.array(
+            [baro_a, baro_q, config.baro.noise_hpa, config.baro.temperature_offset, home[2], drift]
         )
-        self.baro_drift = float(rng.normal(0.0, config.baro.drift_hpa)) if config.baro.drift_hpa > 0 else 0.0
+        # the readings of the last frame (xacc .. temperature, HIL_SENSOR's order)
+        self.values = np.zeros(13)
         # GPS: delay line of the true position/velocity, one row per sensor frame
         g = config.gps
         self.gps_delay = max(0, round(g.latency_s / dt))
         self._hist = np.zeros((self.gps_delay + 1, 6))
-        self._hist_n = 0
         self.gps_a, q = _gm(g.wander_tau, 1.0, 1.0 / g.rate_hz)
         self.gps_q = q
-        self.gps_wander = rng.normal(0.0, 1.0, 3) * np.array([g.wander_h, g.wander_h, g.wander_v])
-        self.gps_offset = rng.normal(0.0, 1.0, 3) * np.array([g.offset_h, g.offset_h, g.offset_v])
+        self.gps_wander = self._take(3) * np.array([g.wander_h, g.wander_h, g.wander_v])
+        self.gps_offset = self._take(3) * np.array([g.offset_h, g.offset_h, g.offset_v])
+        self._gps_scale = np.array([g.wander_h, g.wander_h, g.wander_v])
+        self._gps_noise = np.array([g.noise_h, g.noise_h, g.noise_v])
+        self._gps_vel_noise = np.array([g.vel_noise_h, g.vel_noise_h, g.vel_noise_v])
         self.gps_failed = False  # fix loss on command
         self.outages = tuple(config.gps_outages)
         self.eph = math.hypot(g.offset_h, g.wander_h, g.noise_h) * math.sqrt(2.0)
         self.epv = math.hypot(g.offset_v, g.wander_v, g.noise_v)
 
+    # --- the stream of standard normals -------------------------------------------------------------
+    def _refill(self) -> None:
+        """Keep the unread part of the stream and draw the rest of the buffer after it."""
+        st, buf = self._st, self._stream
+        k = int(st[ST_CURSOR])
+        rest = buf.size - k
+        buf[:rest] = buf[k:]
+        self.rng.standard_normal(out=buf[rest:])
+        st[ST_CURSOR] = 0
+
+    def _take(self, n: int) -> np.ndarray:
+        """The next ``n`` standard normals of the stream (a copy)."""
+        st = self._st
+        if st[ST_CURSOR] > self._low:
+            self._refill()
+        k = int(st[ST_CURSOR])
+        st[ST_CURSOR] = k + n
+        return self._stream[k : k + n].copy()
+
+    @property
+    def baro_drift(self) -> float:
+        """The barometer's Gauss-Markov drift now [hPa]."""
+        return float(self._baro_c[5])
+
+    # --- one sensor frame ---------------------------------------------------------------------------
+    def frame(
+        self,
+        x: np.ndarray,
+        y: np.ndarray,
+        sensor_bias: np.ndarray,
+        v_ned: np.ndarray,
+        record: bool,
+        mag: bool,
+        baro: bool,
+    ) -> np.ndarray:
+        """The HIL_SENSOR readings (``values``, 13) of a frame with model state ``x`` and outputs
+        ``y``; ``record``: the truth recorded for the GPS first (as :meth:`record_truth`);
+        ``mag``, ``baro``: those sensors are due (else their last readings stay)."""
+        if self._st[ST_CURSOR] > self._low:
+            self._refill()
+        sensor_frame(
+            x, y, sensor_bias, v_ned, self._st, self._stream, self._noise, self.imu_bias, self._imu_c,
+            self._mag_c, self._baro_c, self._hist, record, mag, baro, self.values,
+        )  # fmt: skip
+        return self.values
+
     # --- IMU ---------------------------------------------------------------------------------
     def sample_imu(self, accel_true: np.ndarray, gyro_true: np.ndarray) -> np.ndarray:
         """Accelerometer (0:3) [m/s^2] and gyro (3:6) [rad/s], body axes."""
-        if self._row == self.BLOCK:
-            self._noise = self.rng.standard_normal((self.BLOCK, 12))
-            self._row = 0
-        imu_sample(accel_true, gyro_true, self._noise[self._row], self.imu_bias, self._imu_c, self.imu_out)
-        self._row += 1
+        if self._st[ST_CURSOR] > self._low:
+            self._refill()
+        row = _imu_noise_row(self._st, self._stream, self._noise)
+        imu_sample(accel_true, gyro_true, row, self.imu_bias, self._imu_c, self.imu_out)
         return self.imu_out
 
     # --- magnetometer -------------------------------------------------------------------------
@@ -271,25 +453,31 @@ class Sensors:
         """Magnetic field in body axes [gauss]; ``R_n_b`` the body-to-NED rotation."""
         m = R_n_b.T @ self.mag_field + self.mag_offset
         if self.config.mag.noise > 0:
-            m = m + self.rng.normal(0.0, self.config.mag.noise, 3)
+            m = m + self.config.mag.noise * self._take(3)
         return m
 
     # --- barometer ----------------------------------------------------------------------------
     def sample_baro(self, alt_msl: float) -> tuple[float, float, float]:
         """(absolute pressure [hPa], pressure altitude [m], temperature [degC]) at ``alt_msl``."""
         b = self.config.baro
+        c = self._baro_c
         T, p, _ = isa(alt_msl, b.temperature_offset)
-        self.baro_drift = self.baro_a * self.baro_drift + self.baro_q * float(self.rng.standard_normal())
-        p_hpa = p / 100.0 + self.baro_drift + b.noise_hpa * float(self.rng.standard_normal())
+        n = self._take(2)
+        c[5] = c[0] * c[5] + c[1] * float(n[0])
+        p_hpa = p / 100.0 + c[5] + b.noise_hpa * float(n[1])
         return p_hpa, isa_altitude(p_hpa * 100.0), T - 273.15
 
     # --- GPS ------------------------------------------------------------------------------------
+    @property
+    def _hist_n(self) -> int:
+        return int(self._st[ST_TRUTH])
+
     def record_truth(self, pos_ned: np.ndarray, vel_ned: tuple[float, float, float]) -> None:
         """Remember this frame's true position and velocity for the GPS delay line."""
         i = self._hist_n % self._hist.shape[0]
         self._hist[i, :3] = pos_ned
         self._hist[i, 3:] = vel_ned
-        self._hist_n += 1
+        self._st[ST_TRUTH] += 1
 
     def fix_lost(self, t: float) -> bool:
         if self.gps_failed:
@@ -299,16 +487,16 @@ class Sensors:
     def sample_gps(self, t_us: int) -> GpsFix:
         """The GPS report due at ``t_us``: the position ``latency_s`` old, with offset, wander and noise."""
         g = self.config.gps
-        rng = self.rng
         n = self._hist.shape[0]
-        lag = min(self.gps_delay, self._hist_n - 1)
-        row = self._hist[(self._hist_n - 1 - lag) % n]
+        hist_n = self._hist_n
+        lag = min(self.gps_delay, hist_n - 1)
+        row = self._hist[(hist_n - 1 - lag) % n]
         meas_us = max(0, t_us - lag * self.period_us)
-        scale = np.array([g.wander_h, g.wander_h, g.wander_v])
-        self.gps_wander = self.gps_a * self.gps_wander + self.gps_q * scale * rng.standard_normal(3)
-        noise = np.array([g.noise_h, g.noise_h, g.noise_v]) * rng.standard_normal(3)
+        z = self._take(9)
+        self.gps_wander = self.gps_a * self.gps_wander + self.gps_q * self._gps_scale * z[0:3]
+        noise = self._gps_noise * z[3:6]
         pos = row[:3] + self.gps_offset + self.gps_wander + noise
-        vel = row[3:] + np.array([g.vel_noise_h, g.vel_noise_h, g.vel_noise_v]) * rng.standard_normal(3)
+        vel = row[3:] + self._gps_vel_noise * z[6:9]
         lat, lon, alt = ned_to_geodetic(pos[0], pos[1], pos[2], *self.home)
         lost = self.fix_lost(t_us * 1e-6)
         return GpsFix(

@@ -21,7 +21,7 @@ import numpy as np
 
 from heli_sitl.effects import EffectSet
 from heli_sitl.model import state as S
-from heli_sitl.model.frames import R_n_b, euler_to_quat, geodetic_to_ned, ned_to_geodetic
+from heli_sitl.model.frames import euler_to_quat, geodetic_to_ned, ned_to_geodetic
 from heli_sitl.model.params import Vehicle
 from heli_sitl.recording import from_model, write_csv
 from heli_sitl.sim import mavlink_io as mio
@@ -30,7 +30,9 @@ from heli_sitl.sim.mavlink_io import mavlink
 from heli_sitl.sim.scenario import Scenario
 from heli_sitl.sim.sensors import GpsFix, Sensors
 from heli_sitl.sim.vehicle_sim import Effect, VehicleSim
+from heli_sitl.sim.wire import hil_sensor_frame
 
+_SENSOR_CRC_EXTRA = mavlink.MAVLink_hil_sensor_message.crc_extra
 DEFAULT_STATE_INTERVAL_US = 20000  # HIL_STATE_QUATERNION when asked with interval 0: 50 Hz
 
 
@@ -134,8 +136,8 @@ class SitlServer:
         self._stop = False
         self._gps_was_lost = False
         self._last_gps_fix = True
-        self._mag = np.zeros(3)
-        self._baro = (0.0, 0.0, 0.0)
+        self._out = np.zeros(128, dtype=np.uint8)  # the HIL_SENSOR frame being built
+        self._f32 = np.zeros(1, dtype=np.float32)  # scratch of the float32 packing
         self._extra: list[bytes] = []  # event messages for the next frame
         self._frame_bufs: list[bytes] = []
         # lockstep real-time factor: simulated and wall time spent in lockstep
@@ -541,7 +543,9 @@ class SitlServer:
         bufs = self._extra
         self._extra = []
         v_ned = sim.v_ned()
-        sens.record_truth(x[0:3], v_ned)
+        gps_due = self._gps_us is not None and t_us >= nxt["gps"]
+        if gps_due:  # the truth recorded before the GPS reads its delay line (else in sens.frame)
+            sens.record_truth(x[0:3], v_ned)
         if t_us >= nxt["hb"]:
             nxt["hb"] += 1000000
             bufs.append(
@@ -556,7 +560,7 @@ class SitlServer:
                     ),
                 )
             )
-        if self._gps_us is not None and t_us >= nxt["gps"]:
+        if gps_due:
             nxt["gps"] = (
                 t_us + self._gps_us if nxt["gps"] + self._gps_us <= t_us else nxt["gps"] + self._gps_us
             )
@@ -578,25 +582,25 @@ class SitlServer:
                 self.tlog.write(t_us, buf)
             if state_log:
                 nxt["log"] += self._log_truth_us  # type: ignore[operator]
-        imu = sens.sample_imu(*sim.imu_truth())
         flags = mio.ACCEL_BITS | mio.GYRO_BITS
-        if t_us >= nxt["mag"]:
+        mag = t_us >= nxt["mag"]
+        if mag:
             nxt["mag"] += self._mag_us
             flags |= mio.MAG_BITS
-            self._mag = sens.sample_mag(R_n_b(x[S.PHI], x[S.THETA], x[S.PSI]))
-        if t_us >= nxt["baro"]:
+        baro = t_us >= nxt["baro"]
+        if baro:
             nxt["baro"] += self._baro_us
             flags |= mio.BARO_BITS
-            self._baro = sens.sample_baro(self.home[2] - x[S.Z_N])
-        m, b = self._mag, self._baro
-        values = (imu[0], imu[1], imu[2], imu[3], imu[4], imu[5], m[0], m[1], m[2], b[0], 0.0, b[1], b[2])
+        values = sens.frame(x, sim.out, sim.sensor_bias, sim.v_ned_now, not gps_due, mag, baro)
         if self.faults.any:
-            values, flags = self._faulty(sim.t, values, flags)
-        try:
-            self.pending = mio.pack_hil_sensor(mav, t_us, values, flags)
-        except (OverflowError, struct.error):  # a reading beyond float32 (a vehicle far out of its envelope)
-            values = tuple(float(np.clip(v, -3e38, 3e38)) for v in values)
-            self.pending = mio.pack_hil_sensor(mav, t_us, values, flags)
+            self.pending = self._faulty_sensor(sim.t, t_us, tuple(values.tolist()), flags)
+        else:
+            n = hil_sensor_frame(
+                self._out, 0, t_us, values, flags, mav.seq, mav.srcSystem, mav.srcComponent,
+                mio.MSG_HIL_SENSOR, _SENSOR_CRC_EXTRA, self._f32,
+            )  # fmt: skip
+            mav.seq = (mav.seq + 1) & 0xFF
+            self.pending = self._out[:n].tobytes()
         bufs.append(self.pending)
         self._frame_bufs = bufs
         if self.zenoh is not None:
@@ -606,6 +610,16 @@ class SitlServer:
                 self._publish_state(t_us, v_ned)
             if t_us % 1000000 == 0:
                 self._publish_sim()
+
+    def _faulty_sensor(self, t: float, t_us: int, values: tuple, flags: int) -> bytes:
+        """HIL_SENSOR of the readings ``values`` as the faulty units deliver them at ``t`` [s]."""
+        mav = self.mav
+        values, flags = self._faulty(t, values, flags)
+        try:
+            return mio.pack_hil_sensor(mav, t_us, values, flags)
+        except (OverflowError, struct.error):  # a reading beyond float32 (a vehicle far out of its envelope)
+            values = tuple(float(np.clip(v, -3e38, 3e38)) for v in values)
+            return mio.pack_hil_sensor(mav, t_us, values, flags)
 
     def _faulty(self, t: float, values: tuple, flags: int) -> tuple[tuple, int]:
         """The HIL_SENSOR values and flags as the faulty units deliver them at ``t``."""

@@ -239,6 +239,7 @@ class VehicleSim:
         self.effect_set = effect_set if effect_set is not None else EffectSet()
         self._runtime = self.effect_set.runtime(vehicle, self.dt)
         self.q = self._runtime.vec.q
+        self.sensor_bias = self._runtime.vec.bias  # the sensor_bias effect's offsets (Runtime.measure)
         self._delays = bool(np.any(self._runtime.vec.delay > 0.0))
         self.z = np.zeros(NZ)  # model state then effect states
         self.x = self.z[: S.N_STATES]  # the model state (a view of z)

@@ -1,0 +1,131 @@
+"""Compiled MAVLink 2 framing of the SITL's per-frame messages, into preallocated byte buffers.
+
+Byte-identical to pymavlink's encoder (tests/test_sim_units.py checks it against pymavlink): an
+unsigned MAVLink 2 frame is
+
+    0xFD, len, incompat 0, compat 0, seq, sysid, compid, msgid (3 bytes LE), payload[len], crc (LE)
+
+where the payload is the message's fields in wire order (little-endian, largest types first),
+with its trailing zero bytes stripped (at least one byte kept), and the checksum is
+CRC-16/MCRF4XX (the X.25 CRC: polynomial 0x1021 reflected, initial 0xFFFF, no final XOR) over the
+frame after the magic byte, followed by the message's ``crc_extra`` byte.
+
+The writers put fields at byte offsets of a ``uint8`` array; floats go through a ``float32``
+scratch array and its ``uint32`` view (rounded to nearest, as C's cast and ``struct.pack`` do).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from heli_sitl.model._jit import kernel
+
+HEADER_LEN = 10  # magic .. msgid
+FRAME_OVERHEAD = 12  # header and checksum
+
+
+@kernel
+def crc_x25(buf: np.ndarray, start: int, end: int, crc_extra: int) -> int:
+    """CRC-16/MCRF4XX of ``buf[start:end]`` followed by the byte ``crc_extra``."""
+    crc = 0xFFFF
+    for i in range(start, end + 1):
+        b = buf[i] if i < end else crc_extra
+        tmp = (b ^ (crc & 0xFF)) & 0xFF
+        tmp = (tmp ^ (tmp << 4)) & 0xFF
+        crc = ((crc >> 8) ^ (tmp << 8) ^ (tmp << 3) ^ (tmp >> 4)) & 0xFFFF
+    return crc
+
+
+@kernel
+def put_uint(buf: np.ndarray, off: int, value: int, nbytes: int) -> None:
+    """An unsigned (or two's-complement signed) integer of ``nbytes`` bytes, little-endian."""
+    v = np.uint64(np.int64(value))
+    for k in range(nbytes):
+        buf[off + k] = np.uint8((v >> np.uint64(8 * k)) & np.uint64(0xFF))
+
+
+@kernel
+def put_f32(buf: np.ndarray, off: int, value: float, scratch: np.ndarray) -> None:
+    """``value`` as an IEEE-754 float32, little-endian (``scratch``: float32 array of one or more)."""
+    scratch[0] = value
+    bits = scratch.view(np.uint32)[0]
+    buf[off] = bits & 0xFF
+    buf[off + 1] = (bits >> 8) & 0xFF
+    buf[off + 2] = (bits >> 16) & 0xFF
+    buf[off + 3] = (bits >> 24) & 0xFF
+
+
+@kernel
+def finish_frame(
+    buf: np.ndarray,
+    off: int,
+    payload_len: int,
+    msg_id: int,
+    crc_extra: int,
+    seq: int,
+    sysid: int,
+    compid: int,
+) -> int:
+    """Frame the payload already written at ``buf[off + 10 : off + 10 + payload_len]``; returns the
+    frame's length. Trailing zero bytes of the payload are stripped as pymavlink does."""
+    n = payload_len
+    while n > 1 and buf[off + HEADER_LEN + n - 1] == 0:
+        n -= 1
+    buf[off] = 0xFD
+    buf[off + 1] = n
+    buf[off + 2] = 0
+    buf[off + 3] = 0
+    buf[off + 4] = seq & 0xFF
+    buf[off + 5] = sysid & 0xFF
+    buf[off + 6] = compid & 0xFF
+    buf[off + 7] = msg_id & 0xFF
+    buf[off + 8] = (msg_id >> 8) & 0xFF
+    buf[off + 9] = (msg_id >> 16) & 0xFF
+    end = off + HEADER_LEN + n
+    crc = crc_x25(buf, off + 1, end, crc_extra)
+    buf[end] = crc & 0xFF
+    buf[end + 1] = crc >> 8
+    return n + FRAME_OVERHEAD
+
+
+F32_MAX_PACKABLE = 3.4028235677973366e38  # the smallest double that rounds to float32 infinity
+
+
+@kernel
+def hil_sensor_frame(
+    buf: np.ndarray,
+    off: int,
+    time_usec: int,
+    values: np.ndarray,
+    fields: int,
+    seq: int,
+    sysid: int,
+    compid: int,
+    msg_id: int,
+    crc_extra: int,
+    scratch: np.ndarray,
+) -> int:
+    """HIL_SENSOR (``values``: xacc .. temperature, 13, SI units as the message) at ``buf[off:]``;
+    returns the frame length.
+
+    A finite value beyond float32 (which ``struct.pack`` refuses) clips every value to +-3e38, as
+    the server's Python path does (NaN stays NaN).
+    """
+    clip = False
+    for i in range(13):
+        v = values[i]
+        if abs(v) >= F32_MAX_PACKABLE and abs(v) != np.inf:
+            clip = True
+    p = off + HEADER_LEN
+    put_uint(buf, p, time_usec, 8)
+    for i in range(13):
+        v = values[i]
+        if clip:
+            if v > 3e38:
+                v = 3e38
+            elif v < -3e38:
+                v = -3e38
+        put_f32(buf, p + 8 + 4 * i, v, scratch)
+    put_uint(buf, p + 60, fields, 4)
+    buf[p + 64] = 0  # id
+    return finish_frame(buf, off, 65, msg_id, crc_extra, seq, sysid, compid)

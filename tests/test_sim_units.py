@@ -414,3 +414,30 @@ def test_compiled_hil_sensor_framing_is_byte_identical_to_pymavlink():
     assert wire.crc_x25(np.frombuffer(b"123456789", dtype=np.uint8), 0, 8, ord("9")) == mio._crc16(
         b"123456789"
     )
+
+
+def test_compiled_period_is_the_step_by_step_period(helion, hover_trim):
+    """VehicleSim.advance in one compiled call (rotor spool, Dryden wind, physics) flies exactly as
+    the step-by-step path (rotor.spool, Wind.step, step_vehicle called from Python) does, in
+    turbulence, through the run-up, lift-off and the re-discretizations of the Dryden filters."""
+    cfg = PhysicsConfig(wind=env.WindConfig(steady_ned=(2.0, -1.0, 0.0), turbulence_W20=8.0))
+    a = VehicleSim(helion, cfg, np.random.default_rng(4))
+    b = VehicleSim(helion, cfg, np.random.default_rng(4))
+    assert a._fast and b._fast
+    b._fast = False  # the Python composition of the same steps
+    for sim in (a, b):
+        sim.set_inputs(hover_trim.u + np.array([0.0, 0.0, 0.02, 0.0]), run=True)
+    keys, top = set(), 0.0
+    for k in range(3000):
+        if k == 2500:
+            for sim in (a, b):
+                sim.run = False
+        ea, eb = a.advance(), b.advance()
+        assert (ea is None) == (eb is None)
+        keys.add(tuple(a.wind.dryden._key))
+        top = max(top, -a.x[S.Z_N])
+    assert np.array_equal(a.z, b.z) and np.array_equal(a.out, b.out) and np.array_equal(a.e, b.e)
+    assert a.omega == b.omega < 1.0 and a.touchdowns == b.touchdowns
+    assert top > SkidConfig().height + 0.2  # it lifted off
+    assert len(keys) > 3  # the filters were re-discretized as the height and airspeed changed
+    assert np.max(np.abs(a.wind.value - a.wind.steady)) > 0.0

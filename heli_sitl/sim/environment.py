@@ -105,13 +105,15 @@ class Dryden:
         self.rng = rng
         self.V_min = float(V_min)
         self.state = np.zeros(5)
-        self._key: tuple[float, float] | None = None
+        # the discretization (updated in place): Ad, the noise factor Lq, C' and the sigmas
         self._Ad = np.eye(5)
-        self._Lq = np.zeros((5, 3))
+        self._Lq = np.zeros((5, 5))
         self._C = np.zeros((3, 5))
         self._sigma = np.zeros(3)
-        self._noise = np.zeros((0, 5))  # white noise drawn a block at a time (the same sequence)
-        self._row = 0
+        self._key = np.zeros(2)  # (V, h) it was made for; V = 0: none yet
+        # white noise drawn a block at a time (the same sequence); _st[0] the row used next
+        self._noise = np.zeros((NOISE_BLOCK, 5))
+        self._st = np.array([NOISE_BLOCK], dtype=np.int64)
         self.gust = np.zeros(3)
 
     def _discretize(self, V: float, h: float) -> None:
@@ -128,11 +130,16 @@ class Dryden:
         Qd = Ad @ E[:n, n:]
         Qd = 0.5 * (Qd + Qd.T)
         w, U = np.linalg.eigh(Qd)
-        self._Ad = Ad
-        self._Lq = U * np.sqrt(np.clip(w, 0.0, None))
-        self._C = C
-        self._sigma = np.asarray(sigma)
-        self._key = (V, h)
+        self._Ad[:] = Ad
+        self._Lq[:] = U * np.sqrt(np.clip(w, 0.0, None))
+        self._C[:] = C
+        self._sigma[:] = sigma
+        self._key[:] = (V, h)
+
+    def _refill(self) -> None:
+        """The next block of standard normals."""
+        self.rng.standard_normal(out=self._noise)
+        self._st[0] = 0
 
     def step(self, h_m: float, V: float) -> np.ndarray:
         """Advance one step; gusts (u_g, v_g, w_g) [m/s] in the gust axes."""
@@ -140,20 +147,60 @@ class Dryden:
 
     def advance(self, h_m: float, V: float) -> np.ndarray:
         """:meth:`step` into the array ``gust`` (updated in place by the next step)."""
-        V = max(V, self.V_min)
-        h = max(h_m, 10.0 * FT)
-        key = self._key
-        if key is None or abs(V - key[0]) > 0.05 * key[0] or abs(h - key[1]) > 0.05 * key[1]:
-            self._discretize(V, h)
-        if self._row == self._noise.shape[0]:
-            self._noise = self.rng.standard_normal((NOISE_BLOCK, 5))
-            self._row = 0
-        _dryden_step(self._Ad, self._Lq, self._C, self._sigma, self._noise[self._row], self.state, self.gust)
-        self._row += 1
-        return self.gust
+        while True:
+            code = dryden_advance(
+                self._Ad, self._Lq, self._C, self._sigma, self._noise, self._st, self._key, self.V_min,
+                self.state, self.gust, h_m, V,
+            )  # fmt: skip
+            if code == DRYDEN_OK:
+                return self.gust
+            self.prepare(code, h_m, V)
+
+    def prepare(self, code: int, h_m: float, V: float) -> None:
+        """What :func:`dryden_advance` asked for before it can step: a new discretization
+        (``DRYDEN_DISCRETIZE``) or a new block of noise (``DRYDEN_NOISE``)."""
+        if code == DRYDEN_DISCRETIZE:
+            self._discretize(max(V, self.V_min), max(h_m, 10.0 * FT))
+        else:
+            self._refill()
 
 
 NOISE_BLOCK = 256
+DRYDEN_OK, DRYDEN_DISCRETIZE, DRYDEN_NOISE = 0, 1, 2
+
+
+@kernel
+def dryden_advance(
+    Ad: np.ndarray,
+    Lq: np.ndarray,
+    C: np.ndarray,
+    sigma: np.ndarray,
+    noise: np.ndarray,
+    st: np.ndarray,
+    key: np.ndarray,
+    V_min: float,
+    x: np.ndarray,
+    out: np.ndarray,
+    h_m: float,
+    V: float,
+) -> int:
+    """One step of :class:`Dryden` at height ``h_m`` [m] and airspeed ``V`` [m/s], gusts into ``out``.
+
+    Returns ``DRYDEN_OK``, or without stepping ``DRYDEN_DISCRETIZE`` when V or h (clamped to
+    ``V_min`` and 10 ft) moved more than 5 % from those of the discretization, ``DRYDEN_NOISE``
+    when the noise block is spent.
+    """
+    V = max(V, V_min)
+    h = max(h_m, 10.0 * FT)
+    kV, kh = key[0], key[1]
+    if kV == 0.0 or abs(V - kV) > 0.05 * kV or abs(h - kh) > 0.05 * kh:
+        return DRYDEN_DISCRETIZE
+    row = st[0]
+    if row == noise.shape[0]:
+        return DRYDEN_NOISE
+    _dryden_step(Ad, Lq, C, sigma, noise[row], x, out)
+    st[0] = row + 1
+    return DRYDEN_OK
 
 
 @kernel
@@ -199,22 +246,64 @@ class Wind:
         self.config = config
         self.steady = np.asarray(config.steady_ned, dtype=float)
         self.dryden = Dryden(config.turbulence_W20, dt, rng) if config.turbulence_W20 > 0 else None
-        self.gust_axes = np.array([0.0, 0.0, 0.0])
-        self.value = self.steady.copy()
-        self._steady = tuple(float(v) for v in self.steady)
+        self.gust_axes = self.dryden.gust if self.dryden is not None else np.array([0.0, 0.0, 0.0])
+        self.value = self.steady.copy()  # NED [m/s], updated in place
         # the gust axes: u_g along the mean wind (the air's motion over the ground), else north
         st = self.steady
         chi = math.atan2(st[1], st[0]) if (st[0] or st[1]) else 0.0
-        self._cos_chi, self._sin_chi = math.cos(chi), math.sin(chi)
+        self.axes = np.array([math.cos(chi), math.sin(chi)])
 
     def step(self, height_m: float, v_ned: np.ndarray) -> np.ndarray:
         """Advance one step for a vehicle at ``height_m`` above ground moving at ``v_ned``; wind NED."""
-        if self.dryden is None:
+        d = self.dryden
+        if d is None:
             return self.value
-        sn, se, sd = self._steady
-        rn, re, rd = sn - v_ned[0], se - v_ned[1], sd - v_ned[2]
-        g = self.dryden.advance(height_m, math.sqrt(rn * rn + re * re + rd * rd))
-        self.gust_axes = g
-        c, s = self._cos_chi, self._sin_chi
-        self.value = np.array([sn + c * g[0] - s * g[1], se + s * g[0] + c * g[1], sd + g[2]])
-        return self.value
+        while True:
+            code = wind_step(
+                d._Ad, d._Lq, d._C, d._sigma, d._noise, d._st, d._key, d.V_min, d.state, d.gust,
+                self.steady, self.axes, self.value, height_m, v_ned,
+            )  # fmt: skip
+            if code == DRYDEN_OK:
+                return self.value
+            d.prepare(code, height_m, wind_airspeed(self.steady, v_ned))
+
+
+@kernel
+def wind_airspeed(steady: np.ndarray, v_ned: np.ndarray) -> float:
+    """Speed of the vehicle relative to the mean wind [m/s] (the Dryden filters' V)."""
+    rn, re, rd = steady[0] - v_ned[0], steady[1] - v_ned[1], steady[2] - v_ned[2]
+    return math.sqrt(rn * rn + re * re + rd * rd)
+
+
+@kernel
+def wind_step(
+    Ad: np.ndarray,
+    Lq: np.ndarray,
+    C: np.ndarray,
+    sigma: np.ndarray,
+    noise: np.ndarray,
+    st: np.ndarray,
+    key: np.ndarray,
+    V_min: float,
+    x: np.ndarray,
+    gust: np.ndarray,
+    steady: np.ndarray,
+    axes: np.ndarray,
+    value: np.ndarray,
+    height_m: float,
+    v_ned: np.ndarray,
+) -> int:
+    """:meth:`Wind.step` compiled: the Dryden gusts (``dryden_advance``) rotated from the gust
+    axes (u along the mean wind, ``axes`` = (cos, sin) of its direction) to NED and added to the
+    steady wind, into ``value``. Returns the code of :func:`dryden_advance` (not OK: nothing done).
+    """
+    code = dryden_advance(
+        Ad, Lq, C, sigma, noise, st, key, V_min, x, gust, height_m, wind_airspeed(steady, v_ned)
+    )
+    if code != DRYDEN_OK:
+        return code
+    c, s = axes[0], axes[1]
+    value[0] = steady[0] + c * gust[0] - s * gust[1]
+    value[1] = steady[1] + s * gust[0] + c * gust[1]
+    value[2] = steady[2] + gust[2]
+    return DRYDEN_OK

@@ -28,7 +28,7 @@ from heli_sitl.model._jit import kernel
 from heli_sitl.model.frames import body_to_ned
 from heli_sitl.model.params import Vehicle
 from heli_sitl.sim import ground, rotor
-from heli_sitl.sim.environment import Wind, WindConfig
+from heli_sitl.sim.environment import DRYDEN_OK, Wind, WindConfig, wind_airspeed, wind_step
 
 
 class Effect(Protocol):
@@ -183,6 +183,66 @@ def step_vehicle(
     return code
 
 
+# rotor and wind parameters of period_step: (omega, dt / run_up_s, dt / spool_down_s, skid height)
+R_OMEGA, R_UP, R_DOWN, R_SKID = range(4)
+
+
+@kernel
+def period_step(
+    z: np.ndarray,
+    u: np.ndarray,
+    run: bool,
+    rot: np.ndarray,
+    p: np.ndarray,
+    e: np.ndarray,
+    q: np.ndarray,
+    gp: np.ndarray,
+    dt: float,
+    substeps: int,
+    out_start: np.ndarray,
+    out_end: np.ndarray,
+    work: np.ndarray,
+    v_ned: np.ndarray,
+    turbulence: bool,
+    d_Ad: np.ndarray,
+    d_Lq: np.ndarray,
+    d_C: np.ndarray,
+    d_sigma: np.ndarray,
+    d_noise: np.ndarray,
+    d_st: np.ndarray,
+    d_key: np.ndarray,
+    d_V_min: float,
+    d_x: np.ndarray,
+    d_gust: np.ndarray,
+    steady: np.ndarray,
+    axes: np.ndarray,
+    wind: np.ndarray,
+) -> int:
+    """One period of :meth:`VehicleSim.advance` without effects, compiled: the rotor speed ratio
+    spooled (``rotor.spool``), the wind stepped at the height of the skids above the ground and
+    the airspeed of the last NED velocity (``environment.wind_step``, if ``turbulence``), both
+    into ``e``, then :func:`step_vehicle` with the cyclic authority omega^2.
+
+    Returns the code of :func:`step_vehicle`, or a negative Dryden code (-1 discretize, -2 noise)
+    before anything is changed.
+    """
+    if turbulence:
+        code = wind_step(
+            d_Ad, d_Lq, d_C, d_sigma, d_noise, d_st, d_key, d_V_min, d_x, d_gust, steady, axes, wind,
+            -z[S.Z_N] - rot[R_SKID], v_ned,
+        )  # fmt: skip
+        if code != DRYDEN_OK:
+            return -code
+        e[S.WIND_N] = wind[0]
+        e[S.WIND_E] = wind[1]
+        e[S.WIND_D] = wind[2]
+    omega = rot[R_OMEGA]
+    omega = min(1.0, omega + rot[R_UP]) if run else max(0.0, omega - rot[R_DOWN])
+    rot[R_OMEGA] = omega
+    e[S.OMEGA_RATIO] = omega
+    return step_vehicle(z, u, omega * omega, p, e, q, gp, dt, substeps, out_start, out_end, work, v_ned)
+
+
 @dataclass
 class Touchdown:
     """A touchdown: simulated time [s], sink rate at contact [m/s], and whether it was hard."""
@@ -251,7 +311,8 @@ class VehicleSim:
         )
         self.u = np.zeros(S.N_INPUTS)  # servo commands as received
         self.run = False  # rotor run command (after the armed gate)
-        self.omega = 0.0
+        rc = config.rotor
+        self._rot = np.array([0.0, self.dt / rc.run_up_s, self.dt / rc.spool_down_s, config.skids.height])
         self.e = S.ext_neutral()
         self.e[S.OMEGA_RATIO] = 0.0
         self.e[S.WIND_N : S.WIND_D + 1] = self.wind.value
@@ -271,6 +332,23 @@ class VehicleSim:
         )  # fmt: skip
         self._was_touching = self.touching > 0
         self.v_ned_now = np.zeros(3)  # NED velocity of the CG now [m/s]
+        self._fast = not self.effects and not self._delays
+        d = self.wind.dryden
+        self._wind_args = (
+            (d._Ad, d._Lq, d._C, d._sigma, d._noise, d._st, d._key, d.V_min, d.state, d.gust)
+            if d is not None
+            else (np.eye(5), np.zeros((5, 5)), np.zeros((3, 5)), np.zeros(3), np.zeros((1, 5)),
+                  np.zeros(1, dtype=np.int64), np.zeros(2), 1.0, np.zeros(5), np.zeros(3))
+        )  # fmt: skip
+
+    @property
+    def omega(self) -> float:
+        """Rotor speed ratio Omega_mr / Omega_mr,nominal now."""
+        return float(self._rot[R_OMEGA])
+
+    @omega.setter
+    def omega(self, value: float) -> None:
+        self._rot[R_OMEGA] = value
 
     @property
     def t_us(self) -> int:
@@ -309,6 +387,38 @@ class VehicleSim:
 
     def advance(self) -> Touchdown | None:
         """One sensor period of physics; returns a touchdown event if one happened in it."""
+        if not self._fast:
+            return self._advance_effects()
+        sink = self.v_ned_now[2]
+        w = self.wind
+        while True:
+            code = period_step(
+                self.z, self.u, self.run, self._rot, self.p, self.e, self.q, self.gp, self.dt,
+                self.substeps, self.out_start, self.out, self._work, self.v_ned_now,
+                w.dryden is not None, *self._wind_args, w.steady, w.axes, w.value,
+            )  # fmt: skip
+            if code >= 0:
+                break
+            height = -self.x[S.Z_N] - self.config.skids.height
+            w.dryden.prepare(-code, height, wind_airspeed(w.steady, self.v_ned_now))  # type: ignore[union-attr]
+        return self._after(code, sink)
+
+    def _after(self, code: int, sink: float) -> Touchdown | None:
+        """Bookkeeping after a period: contact, the domain check, the touchdown event."""
+        self.touching = code % 1000
+        if code >= 1000:
+            self.diverged += 1
+        self.frame += 1
+        event = None
+        touching = self.touching > 0
+        if touching and not self._was_touching:
+            event = Touchdown(self.t, float(sink), bool(sink > self.config.skids.hard_landing_speed))
+            self.touchdowns.append(event)
+        self._was_touching = touching
+        return event
+
+    def _advance_effects(self) -> Touchdown | None:
+        """:meth:`advance` with effect objects or actuator delays (step by step in Python)."""
         x = self.x
         t = self.t
         self.omega = rotor.spool(self.omega, self.run, self.dt, self.config.rotor)
@@ -329,16 +439,7 @@ class VehicleSim:
             self.z, u, rotor.cyclic_authority(self.omega), self.p, e, self.q, self.gp, self.dt,
             self.substeps, self.out_start, self.out, self._work, self.v_ned_now,
         )  # fmt: skip
-        self.touching = code % 1000
-        if code >= 1000:
-            self.diverged += 1
-        self.frame += 1
+        event = self._after(code, sink)
         for eff in self.effects:
             eff.advance(t, self.dt, x, self._work[W_U_EFF, : S.N_INPUTS])
-        event = None
-        touching = self.touching > 0
-        if touching and not self._was_touching:
-            event = Touchdown(self.t, float(sink), bool(sink > self.config.skids.hard_landing_speed))
-            self.touchdowns.append(event)
-        self._was_touching = touching
         return event

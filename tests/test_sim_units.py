@@ -441,3 +441,47 @@ def test_compiled_period_is_the_step_by_step_period(helion, hover_trim):
     assert top > SkidConfig().height + 0.2  # it lifted off
     assert len(keys) > 3  # the filters were re-discretized as the height and airspeed changed
     assert np.max(np.abs(a.wind.value - a.wind.steady)) > 0.0
+
+
+def test_compiled_state_message_is_pymavlinks_of_the_true_state():
+    """heli_sitl.sim.wire's HIL_STATE_QUATERNION equals pymavlink's encoding of the fields computed
+    with the frames module (euler_to_quat, ned_to_geodetic), over random states, far positions and
+    out-of-range values (clamped; NaN to 0)."""
+    from heli_sitl.model.frames import earth_radii, euler_to_quat
+    from heli_sitl.sim import mavlink_io as mio
+    from heli_sitl.sim import wire
+
+    def i(v, lo, hi):
+        return 0 if not math.isfinite(v) else (lo if v < lo else (hi if v > hi else round(v)))
+
+    home = (1.2966, 103.7764, 25.0)
+    lat0 = math.radians(home[0])
+    R_N, R_E = earth_radii(lat0)
+    geo = np.array([*home, R_N + home[2], (R_E + home[2]) * math.cos(lat0)])
+    ref = mio.link(1, 51)
+    buf, f32 = np.zeros(128, dtype=np.uint8), np.zeros(1, dtype=np.float32)
+    M = mio.mavlink.MAVLink_hil_state_quaternion_message
+    rng = np.random.default_rng(30)
+    for k in range(500):
+        x = rng.normal(size=S.N_STATES) * 10.0 ** rng.integers(-2, 3)
+        x[S.X_N : S.Z_N + 1] = rng.normal(size=3) * 10.0 ** rng.integers(0, 8)
+        v, e, acc = rng.normal(size=3) * 10.0 ** rng.integers(-1, 4), S.ext_neutral(), rng.normal(size=3) * 30
+        e[S.WIND_N : S.WIND_D + 1] = rng.normal(size=3) * 5
+        if k % 17 == 0:
+            v[int(rng.integers(0, 3))] = np.nan
+        t = int(rng.integers(0, 1 << 62))
+        n = wire.hil_state_quaternion_frame(
+            buf, 0, t, x, v, e, acc, geo, ref.seq, 1, 51, M.id, M.crc_extra, f32
+        )
+        q = [float(c) for c in euler_to_quat(x[S.PHI], x[S.THETA], x[S.PSI])]
+        lat, lon, alt = ned_to_geodetic(x[S.X_N], x[S.Y_N], x[S.Z_N], *home)
+        air = math.hypot(v[0] - e[S.WIND_N], v[1] - e[S.WIND_E], v[2] - e[S.WIND_D])
+        tas = i(air * 100.0, 0, 65535)
+        g = 1000.0 / 9.80665
+        msg = ref.hil_state_quaternion_encode(
+            t, q, float(x[S.P]), float(x[S.Q]), float(x[S.R]),
+            i(lat * 1e7, -(2**31), 2**31 - 1), i(lon * 1e7, -(2**31), 2**31 - 1),
+            i(alt * 1000.0, -(2**31), 2**31 - 1),
+            *(i(c * 100.0, -32768, 32767) for c in v), tas, tas, *(i(c * g, -32768, 32767) for c in acc),
+        )  # fmt: skip
+        assert buf[:n].tobytes() == mio.pack(ref, msg)

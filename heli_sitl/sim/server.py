@@ -21,7 +21,7 @@ import numpy as np
 
 from heli_sitl.effects import EffectSet
 from heli_sitl.model import state as S
-from heli_sitl.model.frames import euler_to_quat, geodetic_to_ned, ned_to_geodetic
+from heli_sitl.model.frames import earth_radii, euler_to_quat, geodetic_to_ned, ned_to_geodetic
 from heli_sitl.model.params import Vehicle
 from heli_sitl.recording import from_model, write_csv
 from heli_sitl.sim import mavlink_io as mio
@@ -30,9 +30,10 @@ from heli_sitl.sim.mavlink_io import mavlink
 from heli_sitl.sim.scenario import Scenario
 from heli_sitl.sim.sensors import GpsFix, Sensors
 from heli_sitl.sim.vehicle_sim import Effect, VehicleSim
-from heli_sitl.sim.wire import hil_sensor_frame
+from heli_sitl.sim.wire import hil_sensor_frame, hil_state_quaternion_frame
 
 _SENSOR_CRC_EXTRA = mavlink.MAVLink_hil_sensor_message.crc_extra
+_STATE_CRC_EXTRA = mavlink.MAVLink_hil_state_quaternion_message.crc_extra
 DEFAULT_STATE_INTERVAL_US = 20000  # HIL_STATE_QUATERNION when asked with interval 0: 50 Hz
 
 
@@ -138,6 +139,12 @@ class SitlServer:
         self._last_gps_fix = True
         self._out = np.zeros(128, dtype=np.uint8)  # the HIL_SENSOR frame being built
         self._f32 = np.zeros(1, dtype=np.float32)  # scratch of the float32 packing
+        lat0 = math.radians(scenario.home[0])
+        R_N, R_E = earth_radii(lat0)
+        alt0 = scenario.home[2]
+        self._geo = np.array(
+            [scenario.home[0], scenario.home[1], alt0, R_N + alt0, (R_E + alt0) * math.cos(lat0)]
+        )
         self._extra: list[bytes] = []  # event messages for the next frame
         self._frame_bufs: list[bytes] = []
         # lockstep real-time factor: simulated and wall time spent in lockstep
@@ -572,7 +579,7 @@ class SitlServer:
         state_link = self._state_us is not None and t_us >= nxt["state"]
         state_log = self.tlog is not None and self._log_truth_us is not None and t_us >= nxt["log"]
         if state_link or state_log:
-            buf = self._state_message(t_us, v_ned)
+            buf = self._state_message(t_us)
             if state_link:
                 nxt["state"] += self._state_us  # type: ignore[operator]
                 if nxt["state"] <= t_us:
@@ -695,24 +702,15 @@ class SitlServer:
         lat, lon, alt = ned_to_geodetic(out[0], out[1], out[2], *self.home)
         return dataclasses.replace(fix, lat_deg=lat, lon_deg=lon, alt_m=alt, vel_ned=tuple(out[3:6]))
 
-    def _state_message(self, t_us: int, v_ned: tuple[float, float, float]) -> bytes:
+    def _state_message(self, t_us: int) -> bytes:
         """HIL_STATE_QUATERNION of the true state now (position geodetic, velocity NED, body rates)."""
-        sim = self.sim
-        x, e, acc = sim.x, sim.e, sim.accel
-        q = euler_to_quat(x[S.PHI], x[S.THETA], x[S.PSI])
-        lat, lon, alt = ned_to_geodetic(x[S.X_N], x[S.Y_N], x[S.Z_N], *self.home)
-        g = 1000.0 / 9.80665  # milli-g
-        air = math.hypot(v_ned[0] - e[S.WIND_N], v_ned[1] - e[S.WIND_E], v_ned[2] - e[S.WIND_D])
-        tas = _i(air * 100.0, 0, 65535)
-        fields = (
-            float(q[0]), float(q[1]), float(q[2]), float(q[3]), float(x[S.P]), float(x[S.Q]), float(x[S.R]),
-            _i(lat * 1e7, -(2**31), 2**31 - 1), _i(lon * 1e7, -(2**31), 2**31 - 1),
-            _i(alt * 1000.0, -(2**31), 2**31 - 1),
-            _i(v_ned[0] * 100.0, -32768, 32767), _i(v_ned[1] * 100.0, -32768, 32767),
-            _i(v_ned[2] * 100.0, -32768, 32767), tas, tas,
-            _i(acc[0] * g, -32768, 32767), _i(acc[1] * g, -32768, 32767), _i(acc[2] * g, -32768, 32767),
+        sim, mav = self.sim, self.mav
+        n = hil_state_quaternion_frame(
+            self._out, 0, t_us, sim.x, sim.v_ned_now, sim.e, sim.accel, self._geo, mav.seq,
+            mav.srcSystem, mav.srcComponent, mio.MSG_HIL_STATE_QUATERNION, _STATE_CRC_EXTRA, self._f32,
         )  # fmt: skip
-        return mio.pack_hil_state_quaternion(self.mav, t_us, fields)
+        mav.seq = (mav.seq + 1) & 0xFF
+        return self._out[:n].tobytes()
 
     # --- zenoh -----------------------------------------------------------------------------------------
     def _publish_state(self, t_us: int, v_ned: tuple[float, float, float]) -> None:

@@ -16,8 +16,11 @@ scratch array and its ``uint32`` view (rounded to nearest, as C's cast and ``str
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
+from heli_sitl.model import state as S
 from heli_sitl.model._jit import kernel
 
 HEADER_LEN = 10  # magic .. msgid
@@ -129,3 +132,78 @@ def hil_sensor_frame(
     put_uint(buf, p + 60, fields, 4)
     buf[p + 64] = 0  # id
     return finish_frame(buf, off, 65, msg_id, crc_extra, seq, sysid, compid)
+
+
+@kernel
+def clamp_round(v: float, lo: int, hi: int) -> int:
+    """A finite value rounded (half to even) and clamped into an integer field's range; NaN and
+    infinities become 0 (the server's ``_i``)."""
+    if not np.isfinite(v):
+        return 0
+    if v < lo:
+        return lo
+    if v > hi:
+        return hi
+    return round(v)
+
+
+I32_MIN, I32_MAX = -(2**31), 2**31 - 1
+G_TO_MILLI_G = 1000.0 / 9.80665
+
+
+@kernel
+def hil_state_quaternion_frame(
+    buf: np.ndarray,
+    off: int,
+    time_usec: int,
+    x: np.ndarray,
+    v_ned: np.ndarray,
+    e: np.ndarray,
+    acc: np.ndarray,
+    geo: np.ndarray,
+    seq: int,
+    sysid: int,
+    compid: int,
+    msg_id: int,
+    crc_extra: int,
+    scratch: np.ndarray,
+) -> int:
+    """HIL_STATE_QUATERNION of the true state at ``buf[off:]``; returns the frame length.
+
+    Attitude: the quaternion (w, x, y, z), body to NED, of the 3-2-1 Euler angles
+    (``frames.euler_to_quat``); body rates [rad/s]; position: flat-earth NED around the home to
+    geodetic (``frames.ned_to_geodetic``; ``geo`` = (lat0 [deg], lon0 [deg], alt0 [m],
+    R_N + alt0, (R_E + alt0) cos(lat0) [m])) in 1e-7 deg and mm; NED velocity ``v_ned`` [cm/s];
+    airspeed |v_ned - wind| (``e[WIND_N:WIND_D+1]``) [cm/s] as both indicated and true; specific
+    force ``acc`` (body axes) [milli-g].
+    """
+    phi, theta, psi = x[S.PHI], x[S.THETA], x[S.PSI]
+    cr, sr = math.cos(phi / 2), math.sin(phi / 2)
+    cp, sp = math.cos(theta / 2), math.sin(theta / 2)
+    cy, sy = math.cos(psi / 2), math.sin(psi / 2)
+    p = off + HEADER_LEN
+    put_uint(buf, p, time_usec, 8)
+    put_f32(buf, p + 8, cr * cp * cy + sr * sp * sy, scratch)
+    put_f32(buf, p + 12, sr * cp * cy - cr * sp * sy, scratch)
+    put_f32(buf, p + 16, cr * sp * cy + sr * cp * sy, scratch)
+    put_f32(buf, p + 20, cr * cp * sy - sr * sp * cy, scratch)
+    put_f32(buf, p + 24, x[S.P], scratch)
+    put_f32(buf, p + 28, x[S.Q], scratch)
+    put_f32(buf, p + 32, x[S.R], scratch)
+    lat = geo[0] + (x[S.X_N] / geo[3]) * (180.0 / math.pi)
+    lon = geo[1] + (x[S.Y_N] / geo[4]) * (180.0 / math.pi)
+    alt = geo[2] - x[S.Z_N]
+    put_uint(buf, p + 36, clamp_round(lat * 1e7, I32_MIN, I32_MAX), 4)
+    put_uint(buf, p + 40, clamp_round(lon * 1e7, I32_MIN, I32_MAX), 4)
+    put_uint(buf, p + 44, clamp_round(alt * 1000.0, I32_MIN, I32_MAX), 4)
+    for i in range(3):
+        put_uint(buf, p + 48 + 2 * i, clamp_round(v_ned[i] * 100.0, -32768, 32767), 2)
+    an = v_ned[0] - e[S.WIND_N]
+    ae = v_ned[1] - e[S.WIND_E]
+    ad = v_ned[2] - e[S.WIND_D]
+    tas = clamp_round(math.sqrt(an * an + ae * ae + ad * ad) * 100.0, 0, 65535)
+    put_uint(buf, p + 54, tas, 2)
+    put_uint(buf, p + 56, tas, 2)
+    for i in range(3):
+        put_uint(buf, p + 58 + 2 * i, clamp_round(acc[i] * G_TO_MILLI_G, -32768, 32767), 2)
+    return finish_frame(buf, off, 64, msg_id, crc_extra, seq, sysid, compid)

@@ -485,3 +485,71 @@ def test_compiled_state_message_is_pymavlinks_of_the_true_state():
             *(i(c * 100.0, -32768, 32767) for c in v), tas, tas, *(i(c * g, -32768, 32767) for c in acc),
         )  # fmt: skip
         assert buf[:n].tobytes() == mio.pack(ref, msg)
+
+
+def test_compiled_actuator_input_decodes_as_pymavlink_and_applies_the_server_rules():
+    """wire.actuator_in accepts exactly the whole, unsigned, well-checked HIL_ACTUATOR_CONTROLS
+    frames pymavlink accepts, and applies them as the server's rules say: stale answers ignored,
+    non-finite controls skipped and counted, beyond +-1 clamped and counted, run at >= 0.5."""
+    from heli_sitl.sim import mavlink_io as mio
+    from heli_sitl.sim import wire
+
+    tx = mio.link(255, 1)
+    M = mio.mavlink.MAVLink_hil_actuator_controls_message
+    rng = np.random.default_rng(31)
+    f32, io = np.zeros(1, dtype=np.float32), np.zeros(4, dtype=np.int64)
+    period, pending = 4000, 40_000_000
+    special = [np.nan, np.inf, -np.inf, 1.5, -7.0, 1.0, -1.0, 0.5, 0.4999]
+    for k in range(2000):
+        c = [float(np.float32(v)) for v in rng.uniform(-1.3, 1.3, 16)]
+        if k % 3 == 0:
+            c[int(rng.integers(0, 5))] = float(rng.choice(special))
+        if k % 10 == 0:
+            c = [0.0] * 16  # trailing zeros trimmed down to the header's minimum
+        t = int(
+            rng.choice([pending, pending - period, pending - 1_004_000, pending - 3, 0, 1 << 63, 1 << 40])
+        )
+        mode = int(rng.integers(0, 256))
+        buf = bytearray(mio.pack_hil_actuator_controls(tx, t, c, mode, int(rng.integers(0, 1 << 62))))
+        if k % 7 == 0:  # damaged: a flipped bit, a missing or an extra byte, another message
+            kind = k % 4
+            if kind == 0:
+                buf[int(rng.integers(0, len(buf)))] ^= 1 << int(rng.integers(0, 8))
+            elif kind == 1:
+                buf = buf[:-1]
+            elif kind == 2:
+                buf += b"\x00"
+            else:
+                buf = bytearray(mio.pack(tx, tx.heartbeat_encode(2, 3, 0, 0, 4)))
+        data = bytes(buf)
+        parsed = [m for m in (mio.link(1, 51).parse_buffer(data) or []) if m.get_msgId() >= 0]
+        valid = (
+            len(parsed) == 1 and parsed[0].get_msgId() == M.id and len(parsed[0].get_msgbuf()) == len(data)
+        )
+        u0 = rng.uniform(-1, 1, 4)
+        u = u0.copy()
+        code = wire.actuator_in(np.frombuffer(data, np.uint8), M.id, M.crc_extra, pending, period, u, io, f32)
+        if not valid:
+            assert code == wire.ACT_NOT_FAST and np.array_equal(u, u0)
+            continue
+        m = parsed[0]
+        if 0 < m.time_usec < pending and m.time_usec % period == 0 and pending - m.time_usec <= 1_000_000:
+            assert code == wire.ACT_STALE and np.array_equal(u, u0)
+            continue
+        assert code == wire.ACT_APPLIED
+        want, nonfinite, clamped = u0.copy(), 0, 0
+        for i in range(4):
+            v = m.controls[i]
+            if not math.isfinite(v):
+                nonfinite += 1
+            elif abs(v) > 1.0:
+                clamped += 1
+                want[i] = math.copysign(1.0, v)
+            else:
+                want[i] = v
+        run = m.controls[4]
+        nonfinite += not math.isfinite(run)
+        assert np.array_equal(u, want)
+        assert io[wire.IO_NONFINITE] == nonfinite and io[wire.IO_CLAMPED] == clamped
+        assert io[wire.IO_RUN] == ((run >= 0.5) if math.isfinite(run) else -1)
+        assert io[wire.IO_MODE] == m.mode

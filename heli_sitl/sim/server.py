@@ -30,9 +30,16 @@ from heli_sitl.sim.mavlink_io import mavlink
 from heli_sitl.sim.scenario import Scenario
 from heli_sitl.sim.sensors import GpsFix, Sensors
 from heli_sitl.sim.vehicle_sim import Effect, VehicleSim
-from heli_sitl.sim.wire import hil_sensor_frame, hil_state_quaternion_frame
+from heli_sitl.sim.wire import (
+    ACT_NOT_FAST,
+    ACT_STALE,
+    actuator_in,
+    hil_sensor_frame,
+    hil_state_quaternion_frame,
+)
 
 _SENSOR_CRC_EXTRA = mavlink.MAVLink_hil_sensor_message.crc_extra
+_ACT_CRC_EXTRA = mavlink.MAVLink_hil_actuator_controls_message.crc_extra
 _STATE_CRC_EXTRA = mavlink.MAVLink_hil_state_quaternion_message.crc_extra
 DEFAULT_STATE_INTERVAL_US = 20000  # HIL_STATE_QUATERNION when asked with interval 0: 50 Hz
 
@@ -139,6 +146,7 @@ class SitlServer:
         self._last_gps_fix = True
         self._out = np.zeros(128, dtype=np.uint8)  # the HIL_SENSOR frame being built
         self._f32 = np.zeros(1, dtype=np.float32)  # scratch of the float32 packing
+        self._io = np.zeros(4, dtype=np.int64)  # wire.actuator_in's results
         lat0 = math.radians(scenario.home[0])
         R_N, R_E = earth_radii(lat0)
         alt0 = scenario.home[2]
@@ -381,9 +389,12 @@ class SitlServer:
     # --- incoming messages -------------------------------------------------------------------------
     def _handle(self, data: bytes) -> None:
         if self.mav.buf_len() == 0:  # the common case: one whole actuator frame, decoded directly
-            frame = mio.decode_actuator_frame(data)
-            if frame is not None:
-                self._on_actuator(frame)
+            code = actuator_in(
+                np.frombuffer(data, np.uint8), mio.MSG_HIL_ACTUATOR_CONTROLS, _ACT_CRC_EXTRA,
+                self.sim.t_us, self.period_us, self.u, self._io, self._f32,
+            )  # fmt: skip
+            if code != ACT_NOT_FAST:
+                self._on_actuator_frame(code, data)
                 return
         try:
             msgs = self.mav.parse_buffer(data)
@@ -432,6 +443,29 @@ class SitlServer:
         else:
             self.stats["nonfinite"] += 1
         self.armed = bool(msg.mode & mio.ARMED)
+        self._step()
+
+    def _on_actuator_frame(self, code: int, data: bytes) -> None:
+        """:meth:`_on_actuator` of a frame ``wire.actuator_in`` decoded and applied (``code``)."""
+        if self.tlog is not None:
+            self.tlog.write(self.sim.t_us, data)
+        stats = self.stats
+        if code == ACT_STALE:  # the answer to an older frame (answered already, or sent freewheeling)
+            stats["stale_answers"] += 1
+            return
+        io = self._io
+        nonfinite, clamped, run, mode = io.tolist()
+        if nonfinite:
+            stats["nonfinite"] += nonfinite
+        if clamped:
+            stats["clamped"] += clamped
+        if run >= 0:
+            self.run_cmd = run == 1
+        self.armed = bool(mode & mio.ARMED)
+        self._step()
+
+    def _step(self) -> None:
+        """Answered: advance one period and send the next frame (lockstep begins at the first)."""
         if not self.lockstep:
             self.lockstep = True
             self._cpu_lockstep = time.process_time()

@@ -207,3 +207,84 @@ def hil_state_quaternion_frame(
     for i in range(3):
         put_uint(buf, p + 58 + 2 * i, clamp_round(acc[i] * G_TO_MILLI_G, -32768, 32767), 2)
     return finish_frame(buf, off, 64, msg_id, crc_extra, seq, sysid, compid)
+
+
+# HIL_ACTUATOR_CONTROLS: payload <QQ16fB (time_usec, flags, controls[16], mode), 81 bytes
+ACT_PAYLOAD = 81
+# actuator_in's results in ``io``: non-finite controls, clamped controls, run command, mode
+IO_NONFINITE, IO_CLAMPED, IO_RUN, IO_MODE = range(4)
+ACT_NOT_FAST, ACT_STALE, ACT_APPLIED = -1, 0, 1
+
+
+@kernel
+def _get_f32(data: np.ndarray, off: int, scratch: np.ndarray) -> float:
+    """The little-endian float32 at ``data[off:off+4]``, as float64."""
+    bits = scratch.view(np.uint32)
+    bits[0] = (
+        np.uint32(data[off])
+        | (np.uint32(data[off + 1]) << 8)
+        | (np.uint32(data[off + 2]) << 16)
+        | (np.uint32(data[off + 3]) << 24)
+    )
+    return float(scratch[0])
+
+
+@kernel
+def actuator_in(
+    data: np.ndarray,
+    msg_id: int,
+    crc_extra: int,
+    pending_us: int,
+    period_us: int,
+    u: np.ndarray,
+    io: np.ndarray,
+    scratch: np.ndarray,
+) -> int:
+    """One received chunk ``data`` that is exactly one unsigned MAVLink 2 HIL_ACTUATOR_CONTROLS
+    frame with a good checksum, applied to the held servo inputs ``u`` (4).
+
+    Returns ``ACT_NOT_FAST`` (anything else: nothing done), ``ACT_STALE`` (the answer to an older
+    frame: its time_usec on a period boundary before ``pending_us`` and within 1 s of it), or
+    ``ACT_APPLIED``: controls 0-3 into ``u``, non-finite ones skipped (counted in
+    ``io[IO_NONFINITE]``), those beyond +-1 clamped (``io[IO_CLAMPED]``); ``io[IO_RUN]`` the rotor
+    run command (control 4 >= 0.5; -1: not finite, unchanged), ``io[IO_MODE]`` the mode byte.
+    """
+    n = data.shape[0]
+    if n < FRAME_OVERHEAD or data[0] != 0xFD or data[2] != 0 or n != data[1] + FRAME_OVERHEAD:
+        return ACT_NOT_FAST
+    if data[7] != (msg_id & 0xFF) or data[8] != ((msg_id >> 8) & 0xFF) or data[9] != (msg_id >> 16):
+        return ACT_NOT_FAST
+    if crc_x25(data, 1, n - 2, crc_extra) != (data[n - 2] | (np.int64(data[n - 1]) << 8)):
+        return ACT_NOT_FAST
+    length = n - FRAME_OVERHEAD
+    if length > ACT_PAYLOAD:
+        return ACT_NOT_FAST
+    pay = np.zeros(ACT_PAYLOAD, dtype=np.uint8)  # MAVLink 2 trims trailing zeros: pad them back
+    for i in range(length):
+        pay[i] = data[HEADER_LEN + i]
+    t = np.int64(0)  # time_usec as a signed integer: beyond 2^63 it is negative, never stale
+    for k in range(8):
+        t |= np.int64(pay[k]) << (8 * k)
+    if 0 < t < pending_us and t % period_us == 0 and pending_us - t <= 1_000_000:
+        return ACT_STALE
+    nonfinite = 0
+    clamped = 0
+    for i in range(4):
+        v = _get_f32(pay, 16 + 4 * i, scratch)
+        if not np.isfinite(v):
+            nonfinite += 1
+        elif v > 1.0 or v < -1.0:
+            clamped += 1
+            u[i] = 1.0 if v > 1.0 else -1.0
+        else:
+            u[i] = v
+    v = _get_f32(pay, 32, scratch)
+    if np.isfinite(v):
+        io[IO_RUN] = 1 if v >= 0.5 else 0
+    else:
+        nonfinite += 1
+        io[IO_RUN] = -1
+    io[IO_NONFINITE] = nonfinite
+    io[IO_CLAMPED] = clamped
+    io[IO_MODE] = pay[80]
+    return ACT_APPLIED

@@ -553,3 +553,38 @@ def test_compiled_actuator_input_decodes_as_pymavlink_and_applies_the_server_rul
         assert io[wire.IO_NONFINITE] == nonfinite and io[wire.IO_CLAMPED] == clamped
         assert io[wire.IO_RUN] == ((run >= 0.5) if math.isfinite(run) else -1)
         assert io[wire.IO_MODE] == m.mode
+
+
+def test_compiled_gps_message_is_pymavlinks_of_the_report():
+    """wire.hil_gps_frame equals pymavlink's HIL_GPS of the report's fields (1e-7 deg, mm, cm,
+    cm/s, course in cdeg or 65535 when slow, accuracies 65535 without a fix), clamped into range."""
+    from heli_sitl.sim import mavlink_io as mio
+    from heli_sitl.sim import wire
+
+    def i(v, lo, hi):
+        return 0 if not math.isfinite(v) else (lo if v < lo else (hi if v > hi else round(v)))
+
+    ref = mio.link(1, 51)
+    buf = np.zeros(128, dtype=np.uint8)
+    M = mio.mavlink.MAVLink_hil_gps_message
+    rng = np.random.default_rng(32)
+    for k in range(1000):
+        fix = bool(k % 5)
+        lat, lon = float(rng.uniform(-90, 90)), float(rng.uniform(-180, 180))
+        alt, eph, epv = float(rng.normal() * 10.0 ** rng.integers(0, 8)), float(rng.uniform(0, 900)), 3.5
+        vn, ve, vd = (float(v) for v in rng.normal(size=3) * 10.0 ** rng.integers(-2, 3))
+        if k % 13 == 0:
+            ve = -0.0 if k % 2 else 0.0
+        t, sats = int(rng.integers(0, 1 << 62)), int(rng.integers(0, 30))
+        n = wire.hil_gps_frame(
+            buf, 0, t, fix, lat, lon, alt, eph, epv, vn, ve, vd, sats, ref.seq, 1, 51, M.id, M.crc_extra
+        )
+        gs = math.hypot(vn, ve)
+        cog = i(math.degrees(math.atan2(ve, vn)) % 360.0 * 100.0, 0, 35999) if gs > 0.5 else 65535
+        msg = ref.hil_gps_encode(
+            t, 3 if fix else 1, i(lat * 1e7, -(2**31), 2**31 - 1), i(lon * 1e7, -(2**31), 2**31 - 1),
+            i(alt * 1000.0, -(2**31), 2**31 - 1), i(eph * 100.0, 0, 65535) if fix else 65535,
+            i(epv * 100.0, 0, 65535) if fix else 65535, i(gs * 100.0, 0, 65534), i(vn * 100.0, -32768, 32767),
+            i(ve * 100.0, -32768, 32767), i(vd * 100.0, -32768, 32767), cog, sats, 0, 0,
+        )  # fmt: skip
+        assert buf[:n].tobytes() == mio.pack(ref, msg)

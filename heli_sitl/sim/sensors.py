@@ -23,7 +23,7 @@ import numpy as np
 from heli_sitl.effects import layout as LB
 from heli_sitl.model import state as S
 from heli_sitl.model._jit import kernel
-from heli_sitl.model.frames import ned_to_geodetic
+from heli_sitl.model.frames import earth_radii
 from heli_sitl.sim.environment import ISA_EXP, ISA_LAPSE, ISA_P0, ISA_T0, isa, isa_altitude
 
 DEG = math.pi / 180.0
@@ -292,6 +292,44 @@ def sensor_frame(
     values[10] = 0.0
 
 
+@kernel
+def gps_sample(
+    hist: np.ndarray,
+    st: np.ndarray,
+    stream: np.ndarray,
+    delay: int,
+    period_us: int,
+    t_us: int,
+    gps_c: np.ndarray,
+    wander: np.ndarray,
+    geo: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """One GPS report into ``out`` = (measurement time [us], lat [deg], lon [deg], alt [m],
+    v_n, v_e, v_d [m/s]): the true NED position and velocity ``delay`` frames old (the delay line
+    ``hist``), plus the constant offset, the Gauss-Markov wander (updated in place) and white
+    noise, converted to geodetic (flat earth, ``geo`` as in ``wire.hil_state_quaternion_frame``).
+
+    ``gps_c`` = (a, q, wander sigmas 3, noise sigmas 3, velocity noise sigmas 3, offset 3);
+    9 standard normals from the stream: wander 3, position noise 3, velocity noise 3.
+    """
+    n = hist.shape[0]
+    hist_n = st[ST_TRUTH]
+    lag = min(delay, hist_n - 1)
+    row = (hist_n - 1 - lag) % n
+    out[0] = max(0, t_us - lag * period_us)
+    k = st[ST_CURSOR]
+    st[ST_CURSOR] = k + 9
+    pos = np.empty(3)
+    for i in range(3):
+        wander[i] = gps_c[0] * wander[i] + gps_c[1] * gps_c[2 + i] * stream[k + i]
+        pos[i] = hist[row, i] + gps_c[11 + i] + wander[i] + gps_c[5 + i] * stream[k + 3 + i]
+        out[4 + i] = hist[row, 3 + i] + gps_c[8 + i] * stream[k + 6 + i]
+    out[1] = geo[0] + (pos[0] / geo[3]) * (180.0 / math.pi)
+    out[2] = geo[1] + (pos[1] / geo[4]) * (180.0 / math.pi)
+    out[3] = geo[2] - pos[2]
+
+
 def _gm(tau: float, sigma: float, dt: float) -> tuple[float, float]:
     """Gauss-Markov coefficients (a, q) for b_k+1 = a b_k + q n_k."""
     a = math.exp(-dt / tau) if tau > 0 else 0.0
@@ -385,9 +423,17 @@ class Sensors:
         self.gps_q = q
         self.gps_wander = self._take(3) * np.array([g.wander_h, g.wander_h, g.wander_v])
         self.gps_offset = self._take(3) * np.array([g.offset_h, g.offset_h, g.offset_v])
-        self._gps_scale = np.array([g.wander_h, g.wander_h, g.wander_v])
-        self._gps_noise = np.array([g.noise_h, g.noise_h, g.noise_v])
-        self._gps_vel_noise = np.array([g.vel_noise_h, g.vel_noise_h, g.vel_noise_v])
+        self._gps_c = np.concatenate(
+            [
+                [self.gps_a, self.gps_q, g.wander_h, g.wander_h, g.wander_v, g.noise_h, g.noise_h, g.noise_v],
+                [g.vel_noise_h, g.vel_noise_h, g.vel_noise_v],
+                self.gps_offset,
+            ]
+        )
+        lat0 = math.radians(home[0])
+        R_N, R_E = earth_radii(lat0)
+        self.geo = np.array([home[0], home[1], home[2], R_N + home[2], (R_E + home[2]) * math.cos(lat0)])
+        self._gps_out = np.zeros(7)
         self.gps_failed = False  # fix loss on command
         self.outages = tuple(config.gps_outages)
         self.eph = math.hypot(g.offset_h, g.wander_h, g.noise_h) * math.sqrt(2.0)
@@ -486,27 +532,23 @@ class Sensors:
 
     def sample_gps(self, t_us: int) -> GpsFix:
         """The GPS report due at ``t_us``: the position ``latency_s`` old, with offset, wander and noise."""
-        g = self.config.gps
-        n = self._hist.shape[0]
-        hist_n = self._hist_n
-        lag = min(self.gps_delay, hist_n - 1)
-        row = self._hist[(hist_n - 1 - lag) % n]
-        meas_us = max(0, t_us - lag * self.period_us)
-        z = self._take(9)
-        self.gps_wander = self.gps_a * self.gps_wander + self.gps_q * self._gps_scale * z[0:3]
-        noise = self._gps_noise * z[3:6]
-        pos = row[:3] + self.gps_offset + self.gps_wander + noise
-        vel = row[3:] + self._gps_vel_noise * z[6:9]
-        lat, lon, alt = ned_to_geodetic(pos[0], pos[1], pos[2], *self.home)
+        if self._st[ST_CURSOR] > self._low:
+            self._refill()
+        o = self._gps_out
+        gps_sample(
+            self._hist, self._st, self._stream, self.gps_delay, self.period_us, t_us, self._gps_c,
+            self.gps_wander, self.geo, o,
+        )  # fmt: skip
+        meas_us, lat, lon, alt, vn, ve, vd = o.tolist()
         lost = self.fix_lost(t_us * 1e-6)
         return GpsFix(
-            time_usec=meas_us,
+            time_usec=int(meas_us),
             lat_deg=lat,
             lon_deg=lon,
             alt_m=alt,
-            vel_ned=(float(vel[0]), float(vel[1]), float(vel[2])),
+            vel_ned=(vn, ve, vd),
             eph_m=self.eph,
             epv_m=self.epv,
             fix=not lost,
-            satellites=2 if lost else g.satellites,
+            satellites=2 if lost else self.config.gps.satellites,
         )

@@ -34,11 +34,13 @@ from heli_sitl.sim.wire import (
     ACT_NOT_FAST,
     ACT_STALE,
     actuator_in,
+    hil_gps_frame,
     hil_sensor_frame,
     hil_state_quaternion_frame,
 )
 
 _SENSOR_CRC_EXTRA = mavlink.MAVLink_hil_sensor_message.crc_extra
+_GPS_CRC_EXTRA = mavlink.MAVLink_hil_gps_message.crc_extra
 _ACT_CRC_EXTRA = mavlink.MAVLink_hil_actuator_controls_message.crc_extra
 _STATE_CRC_EXTRA = mavlink.MAVLink_hil_state_quaternion_message.crc_extra
 DEFAULT_STATE_INTERVAL_US = 20000  # HIL_STATE_QUATERNION when asked with interval 0: 50 Hz
@@ -85,13 +87,6 @@ _FAILURE_TYPES = {
     mavlink.FAILURE_TYPE_STUCK: "stuck",
     mavlink.FAILURE_TYPE_WRONG: "wrong",
 }
-
-
-def _i(v: float, lo: int, hi: int) -> int:
-    """A finite value rounded and clamped into an integer field's range (NaN becomes 0)."""
-    if not math.isfinite(v):
-        return 0
-    return lo if v < lo else (hi if v > hi else round(v))
 
 
 class SitlServer:
@@ -712,18 +707,14 @@ class SitlServer:
                 "GPS fix lost" if not fix.fix else "GPS fix regained", mavlink.MAV_SEVERITY_WARNING
             )
         vn, ve, vd = fix.vel_ned
-        gs = math.hypot(vn, ve)
-        cog = _i(math.degrees(math.atan2(ve, vn)) % 360.0 * 100.0, 0, 35999) if gs > 0.5 else 65535
-        fix_type = 3 if fix.fix else 1
-        msg = self.mav.hil_gps_encode(
-            fix.time_usec, fix_type, _i(fix.lat_deg * 1e7, -(2**31), 2**31 - 1),
-            _i(fix.lon_deg * 1e7, -(2**31), 2**31 - 1), _i(fix.alt_m * 1000.0, -(2**31), 2**31 - 1),
-            _i(fix.eph_m * 100.0, 0, 65535) if fix.fix else 65535,
-            _i(fix.epv_m * 100.0, 0, 65535) if fix.fix else 65535,
-            _i(gs * 100.0, 0, 65534), _i(vn * 100.0, -32768, 32767), _i(ve * 100.0, -32768, 32767),
-            _i(vd * 100.0, -32768, 32767), cog, fix.satellites, 0, 0,
+        mav = self.mav
+        n = hil_gps_frame(
+            self._out, 0, fix.time_usec, fix.fix, fix.lat_deg, fix.lon_deg, fix.alt_m, fix.eph_m,
+            fix.epv_m, vn, ve, vd, fix.satellites, mav.seq, mav.srcSystem, mav.srcComponent,
+            mio.MSG_HIL_GPS, _GPS_CRC_EXTRA,
         )  # fmt: skip
-        return mio.pack(self.mav, msg)
+        mav.seq = (mav.seq + 1) & 0xFF
+        return self._out[:n].tobytes()
 
     def _faulty_gps(self, t_us: int, fix: GpsFix) -> GpsFix:
         """The GPS report as a faulty receiver delivers it (position and velocity in NED)."""

@@ -288,3 +288,54 @@ def actuator_in(
     io[IO_CLAMPED] = clamped
     io[IO_MODE] = pay[80]
     return ACT_APPLIED
+
+
+@kernel
+def hil_gps_frame(
+    buf: np.ndarray,
+    off: int,
+    time_usec: int,
+    fix: bool,
+    lat_deg: float,
+    lon_deg: float,
+    alt_m: float,
+    eph_m: float,
+    epv_m: float,
+    vn: float,
+    ve: float,
+    vd: float,
+    satellites: int,
+    seq: int,
+    sysid: int,
+    compid: int,
+    msg_id: int,
+    crc_extra: int,
+) -> int:
+    """HIL_GPS of one report at ``buf[off:]``; returns the frame length.
+
+    Position in 1e-7 deg and mm, accuracies (eph, epv) in cm (65535 without a fix), NED velocity
+    and ground speed in cm/s, course over ground in cdeg from north (65535 below 0.5 m/s),
+    fix type 3 (3D) or 1 (none), id and yaw 0. Payload order: time_usec, lat, lon, alt, eph, epv,
+    vel, vn, ve, vd, cog, fix_type, satellites_visible, id, yaw.
+    """
+    gs = math.hypot(vn, ve)
+    cog = 65535
+    if gs > 0.5:
+        cog = clamp_round((math.atan2(ve, vn) * (180.0 / math.pi)) % 360.0 * 100.0, 0, 35999)
+    p = off + HEADER_LEN
+    put_uint(buf, p, time_usec, 8)
+    put_uint(buf, p + 8, clamp_round(lat_deg * 1e7, I32_MIN, I32_MAX), 4)
+    put_uint(buf, p + 12, clamp_round(lon_deg * 1e7, I32_MIN, I32_MAX), 4)
+    put_uint(buf, p + 16, clamp_round(alt_m * 1000.0, I32_MIN, I32_MAX), 4)
+    put_uint(buf, p + 20, clamp_round(eph_m * 100.0, 0, 65535) if fix else 65535, 2)
+    put_uint(buf, p + 22, clamp_round(epv_m * 100.0, 0, 65535) if fix else 65535, 2)
+    put_uint(buf, p + 24, clamp_round(gs * 100.0, 0, 65534), 2)
+    put_uint(buf, p + 26, clamp_round(vn * 100.0, -32768, 32767), 2)
+    put_uint(buf, p + 28, clamp_round(ve * 100.0, -32768, 32767), 2)
+    put_uint(buf, p + 30, clamp_round(vd * 100.0, -32768, 32767), 2)
+    put_uint(buf, p + 32, cog, 2)
+    buf[p + 34] = 3 if fix else 1
+    buf[p + 35] = satellites & 0xFF
+    buf[p + 36] = 0  # id
+    put_uint(buf, p + 37, 0, 2)  # yaw: not given
+    return finish_frame(buf, off, 39, msg_id, crc_extra, seq, sysid, compid)

@@ -304,3 +304,40 @@ def test_cli_errors_are_one_line(tmp_path):
         assert r.returncode == 2
         lines = r.stderr.strip().splitlines()
         assert len(lines) == 1 and lines[0].startswith("heli-sitl: error:"), r.stderr
+
+
+def test_the_first_frames_load_no_compiled_code(tmp_path):
+    """Every compiled kernel of the frame path is loaded when the server is built: answering the
+    first frames (actuator input, physics in turbulence, sensors, truth at 50 Hz, GPS) adds no
+    specialization, so the first lockstep frames are not held up (which would let a freewheeling
+    server run ahead of its client)."""
+    from heli_sitl.effects import EffectSet
+    from heli_sitl.model.params import load_vehicle
+    from heli_sitl.sim import environment, sensors, vehicle_sim, wire
+    from heli_sitl.sim import mavlink_io as mio
+    from heli_sitl.sim.scenario import scenario_from_dict
+    from heli_sitl.sim.server import ServerOptions, SitlServer
+
+    kernels = [
+        getattr(m, n)
+        for m in (wire, sensors, environment, vehicle_sim)
+        for n in dir(m)
+        if hasattr(getattr(m, n), "signatures") and getattr(getattr(m, n), "__module__", "") == m.__name__
+    ]
+    assert wire.actuator_in in kernels and vehicle_sim.period_step in kernels
+    srv = SitlServer(
+        load_vehicle(), scenario_from_dict({"turbulence": {"W20": 5.0}}, "t.toml"), 3,
+        ServerOptions(port=0, zenoh=False), effect_set=EffectSet(),
+    )  # fmt: skip
+    srv._send = lambda bufs: None
+    loaded = {k: list(k.signatures) for k in kernels}
+    tx = mio.link(255, 1)
+    srv._handle(
+        mio.pack(tx, tx.command_long_encode(1, 0, 511, 0, mio.MSG_HIL_STATE_QUATERNION, 0, 0, 0, 0, 0, 0))
+    )
+    for _ in range(300):
+        srv._handle(
+            mio.pack_hil_actuator_controls(tx, srv.sim.t_us, [0.0, 0.0, FLAT, 0.0, 1.0] + [0.0] * 11, 128)
+        )
+    assert srv.stats["lockstep_steps"] == 300 and srv.stats["commands"] == 1
+    assert {k: list(k.signatures) for k in kernels} == loaded

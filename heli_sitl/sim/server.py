@@ -25,6 +25,7 @@ from heli_sitl.model.frames import earth_radii, euler_to_quat, geodetic_to_ned, 
 from heli_sitl.model.params import Vehicle
 from heli_sitl.recording import from_model, write_csv
 from heli_sitl.sim import mavlink_io as mio
+from heli_sitl.sim import wire
 from heli_sitl.sim.faults import FaultSet
 from heli_sitl.sim.mavlink_io import mavlink
 from heli_sitl.sim.scenario import Scenario
@@ -171,6 +172,7 @@ class SitlServer:
             from heli_sitl.sim.zenoh_pub import ZenohPublisher
 
             self.zenoh = ZenohPublisher(options.zenoh_connect, options.zenoh_listen, log=log)
+        wire.warm_up()  # the compiled frame code loaded before the first frame
         self._frame_now()  # the frame at t = 0, ready to send
 
     # --- public ----------------------------------------------------------------------------------

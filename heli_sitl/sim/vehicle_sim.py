@@ -340,6 +340,15 @@ class VehicleSim:
             else (np.eye(5), np.zeros((5, 5)), np.zeros((3, 5)), np.zeros(3), np.zeros((1, 5)),
                   np.zeros(1, dtype=np.int64), np.zeros(2), 1.0, np.zeros(5), np.zeros(3))
         )  # fmt: skip
+        # load the compiled code of advance now (on copies: nothing here changes)
+        w = self.wind
+        wind_airspeed(w.steady, self.v_ned_now)
+        period_step(
+            self.z.copy(), self.u.copy(), False, self._rot.copy(), self.p, self.e.copy(), self.q, self.gp,
+            self.dt, self.substeps, self.out_start.copy(), self.out.copy(), self._work.copy(),
+            self.v_ned_now.copy(), w.dryden is not None, *(a.copy() if isinstance(a, np.ndarray) else a
+            for a in self._wind_args), w.steady, w.axes, w.value.copy(),
+        )  # fmt: skip
 
     @property
     def omega(self) -> float:

@@ -339,3 +339,18 @@ def hil_gps_frame(
     buf[p + 36] = 0  # id
     put_uint(buf, p + 37, 0, 2)  # yaw: not given
     return finish_frame(buf, off, 39, msg_id, crc_extra, seq, sysid, compid)
+
+
+def warm_up() -> None:
+    """Load the compiled code of the per-frame kernels now (from numba's cache, else compiling),
+    so that the first frames of a run are not held up by it: a stall there lets a freewheeling
+    server run ahead of its client's first answer."""
+    buf, f32, io = np.zeros(128, dtype=np.uint8), np.zeros(1, dtype=np.float32), np.zeros(4, dtype=np.int64)
+    # as the server calls it: on the read-only view of the received bytes (a type of its own)
+    actuator_in(np.frombuffer(b"", dtype=np.uint8), 93, 47, 0, 4000, np.zeros(4), io, f32)
+    hil_sensor_frame(buf, 0, 0, np.zeros(13), 0, 0, 1, 1, 107, 108, f32)
+    z3 = np.zeros(3)
+    hil_state_quaternion_frame(
+        buf, 0, 0, np.zeros(S.N_STATES), z3, np.zeros(S.N_EXT), z3, np.ones(5), 0, 1, 1, 115, 4, f32
+    )
+    hil_gps_frame(buf, 0, 0, True, 0.0, 0.0, 0.0, 1.0, 1.0, 0.0, 0.0, 0.0, 10, 0, 1, 1, 113, 124)

@@ -257,3 +257,23 @@ def test_compiled_frame_noise_has_the_configured_sigmas():
     # readings are independent frame to frame (white)
     g = v[:, 3] - v[:, 3].mean()
     assert abs(np.dot(g[1:], g[:-1]) / np.dot(g, g)) < 0.03
+
+
+def test_compiled_sensor_message_is_pymavlinks_hil_sensor_of_the_frame():
+    """Sensors.frame_message (readings and framing in one call) gives pymavlink's HIL_SENSOR of
+    the readings :meth:`Sensors.frame` gives from the same seed."""
+    from heli_sitl.model import state as S
+    from heli_sitl.sim import mavlink_io as mio
+
+    a, b = _twins(SensorConfig(), 13)
+    ref = mio.link(1, 51)
+    buf, f32 = np.zeros(128, dtype=np.uint8), np.zeros(1, dtype=np.float32)
+    rng = np.random.default_rng(3)
+    for k in range(1500):
+        x, y, bias, v = (rng.normal(size=n) for n in (S.N_STATES, S.N_OUT, 6, 3))
+        mag, baro = k % 5 < 2, k % 5 == 0
+        flags = mio.ACCEL_BITS | mio.GYRO_BITS | (mio.MAG_BITS if mag else 0) | (mio.BARO_BITS if baro else 0)
+        values = a.frame(x, y, bias, v, True, mag, baro)
+        n = b.frame_message(x, y, bias, v, True, mag, baro, buf, k * 4000, flags, ref.seq, 1, 51, f32)
+        want = mio.pack(ref, ref.hil_sensor_encode(k * 4000, *values.tolist(), flags, 0))
+        assert buf[:n].tobytes() == want

@@ -25,6 +25,10 @@ from heli_sitl.model import state as S
 from heli_sitl.model._jit import kernel
 from heli_sitl.model.frames import earth_radii
 from heli_sitl.sim.environment import ISA_EXP, ISA_LAPSE, ISA_P0, ISA_T0, isa, isa_altitude
+from heli_sitl.sim.mavlink_io import MSG_HIL_SENSOR, mavlink
+from heli_sitl.sim.wire import hil_sensor_frame
+
+SENSOR_CRC_EXTRA = mavlink.MAVLink_hil_sensor_message.crc_extra
 
 DEG = math.pi / 180.0
 G0 = 9.80665
@@ -293,6 +297,42 @@ def sensor_frame(
 
 
 @kernel
+def sensor_message(
+    x: np.ndarray,
+    y: np.ndarray,
+    sbias: np.ndarray,
+    v_ned: np.ndarray,
+    st: np.ndarray,
+    stream: np.ndarray,
+    noise: np.ndarray,
+    imu_bias: np.ndarray,
+    imu_c: np.ndarray,
+    mag_c: np.ndarray,
+    baro_c: np.ndarray,
+    hist: np.ndarray,
+    record: bool,
+    do_mag: bool,
+    do_baro: bool,
+    values: np.ndarray,
+    buf: np.ndarray,
+    time_usec: int,
+    fields: int,
+    seq: int,
+    sysid: int,
+    compid: int,
+    scratch: np.ndarray,
+) -> int:
+    """:func:`sensor_frame` then its HIL_SENSOR frame at ``buf[0:]``; returns the frame length."""
+    sensor_frame(
+        x, y, sbias, v_ned, st, stream, noise, imu_bias, imu_c, mag_c, baro_c, hist, record, do_mag, do_baro,
+        values,
+    )  # fmt: skip
+    return hil_sensor_frame(
+        buf, 0, time_usec, values, fields, seq, sysid, compid, MSG_HIL_SENSOR, SENSOR_CRC_EXTRA, scratch
+    )
+
+
+@kernel
 def gps_sample(
     hist: np.ndarray,
     st: np.ndarray,
@@ -434,6 +474,16 @@ class Sensors:
         R_N, R_E = earth_radii(lat0)
         self.geo = np.array([home[0], home[1], home[2], R_N + home[2], (R_E + home[2]) * math.cos(lat0)])
         self._gps_out = np.zeros(7)
+        self._frame_args = (
+            self._st,
+            self._stream,
+            self._noise,
+            self.imu_bias,
+            self._imu_c,
+            self._mag_c,
+            self._baro_c,
+            self._hist,
+        )  # sensor_frame's state and parameters
         self.gps_failed = False  # fix loss on command
         self.outages = tuple(config.gps_outages)
         self.eph = math.hypot(g.offset_h, g.wander_h, g.noise_h) * math.sqrt(2.0)
@@ -484,6 +534,32 @@ class Sensors:
             self._mag_c, self._baro_c, self._hist, record, mag, baro, self.values,
         )  # fmt: skip
         return self.values
+
+    def frame_message(
+        self,
+        x: np.ndarray,
+        y: np.ndarray,
+        sensor_bias: np.ndarray,
+        v_ned: np.ndarray,
+        record: bool,
+        mag: bool,
+        baro: bool,
+        buf: np.ndarray,
+        time_usec: int,
+        fields: int,
+        seq: int,
+        sysid: int,
+        compid: int,
+        scratch: np.ndarray,
+    ) -> int:
+        """:meth:`frame` and its HIL_SENSOR (``wire.hil_sensor_frame``) into ``buf`` in one compiled
+        call; returns the frame's length."""
+        if self._st[ST_CURSOR] > self._low:
+            self._refill()
+        return sensor_message(
+            x, y, sensor_bias, v_ned, *self._frame_args, record, mag, baro, self.values, buf, time_usec,
+            fields, seq, sysid, compid, scratch,
+        )  # fmt: skip
 
     # --- IMU ---------------------------------------------------------------------------------
     def sample_imu(self, accel_true: np.ndarray, gyro_true: np.ndarray) -> np.ndarray:

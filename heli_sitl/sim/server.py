@@ -36,11 +36,9 @@ from heli_sitl.sim.wire import (
     ACT_STALE,
     actuator_in,
     hil_gps_frame,
-    hil_sensor_frame,
     hil_state_quaternion_frame,
 )
 
-_SENSOR_CRC_EXTRA = mavlink.MAVLink_hil_sensor_message.crc_extra
 _GPS_CRC_EXTRA = mavlink.MAVLink_hil_gps_message.crc_extra
 _ACT_CRC_EXTRA = mavlink.MAVLink_hil_actuator_controls_message.crc_extra
 _STATE_CRC_EXTRA = mavlink.MAVLink_hil_state_quaternion_message.crc_extra
@@ -580,10 +578,9 @@ class SitlServer:
         nxt = self._next
         bufs = self._extra
         self._extra = []
-        v_ned = sim.v_ned()
         gps_due = self._gps_us is not None and t_us >= nxt["gps"]
         if gps_due:  # the truth recorded before the GPS reads its delay line (else in sens.frame)
-            sens.record_truth(x[0:3], v_ned)
+            sens.record_truth(x[0:3], sim.v_ned_now)
         if t_us >= nxt["hb"]:
             nxt["hb"] += 1000000
             bufs.append(
@@ -629,13 +626,13 @@ class SitlServer:
         if baro:
             nxt["baro"] += self._baro_us
             flags |= mio.BARO_BITS
-        values = sens.frame(x, sim.out, sim.sensor_bias, sim.v_ned_now, not gps_due, mag, baro)
         if self.faults.any:
+            values = sens.frame(x, sim.out, sim.sensor_bias, sim.v_ned_now, not gps_due, mag, baro)
             self.pending = self._faulty_sensor(sim.t, t_us, tuple(values.tolist()), flags)
         else:
-            n = hil_sensor_frame(
-                self._out, 0, t_us, values, flags, mav.seq, mav.srcSystem, mav.srcComponent,
-                mio.MSG_HIL_SENSOR, _SENSOR_CRC_EXTRA, self._f32,
+            n = sens.frame_message(
+                x, sim.out, sim.sensor_bias, sim.v_ned_now, not gps_due, mag, baro, self._out, t_us, flags,
+                mav.seq, mav.srcSystem, mav.srcComponent, self._f32,
             )  # fmt: skip
             mav.seq = (mav.seq + 1) & 0xFF
             self.pending = self._out[:n].tobytes()
@@ -645,7 +642,7 @@ class SitlServer:
             zn = self._zenoh_state_us
             if zn is not None and t_us >= nxt["z"]:
                 nxt["z"] += zn
-                self._publish_state(t_us, v_ned)
+                self._publish_state(t_us, sim.v_ned())
             if t_us % 1000000 == 0:
                 self._publish_sim()
 

@@ -340,8 +340,13 @@ class VehicleSim:
             else (np.eye(5), np.zeros((5, 5)), np.zeros((3, 5)), np.zeros(3), np.zeros((1, 5)),
                   np.zeros(1, dtype=np.int64), np.zeros(2), 1.0, np.zeros(5), np.zeros(3))
         )  # fmt: skip
-        # load the compiled code of advance now (on copies: nothing here changes)
         w = self.wind
+        # period_step's arguments after (z, u, run): arrays updated in place, constants
+        self._step_args = (
+            self._rot, self.p, self.e, self.q, self.gp, self.dt, self.substeps, self.out_start, self.out,
+            self._work, self.v_ned_now, w.dryden is not None, *self._wind_args, w.steady, w.axes, w.value,
+        )  # fmt: skip
+        # load the compiled code of advance now (on copies: nothing here changes)
         wind_airspeed(w.steady, self.v_ned_now)
         period_step(
             self.z.copy(), self.u.copy(), False, self._rot.copy(), self.p, self.e.copy(), self.q, self.gp,
@@ -399,17 +404,12 @@ class VehicleSim:
         if not self._fast:
             return self._advance_effects()
         sink = self.v_ned_now[2]
-        w = self.wind
-        while True:
-            code = period_step(
-                self.z, self.u, self.run, self._rot, self.p, self.e, self.q, self.gp, self.dt,
-                self.substeps, self.out_start, self.out, self._work, self.v_ned_now,
-                w.dryden is not None, *self._wind_args, w.steady, w.axes, w.value,
-            )  # fmt: skip
-            if code >= 0:
-                break
+        code = period_step(self.z, self.u, self.run, *self._step_args)
+        while code < 0:  # the Dryden filters need a new discretization or noise block first
+            w = self.wind
             height = -self.x[S.Z_N] - self.config.skids.height
             w.dryden.prepare(-code, height, wind_airspeed(w.steady, self.v_ned_now))  # type: ignore[union-attr]
+            code = period_step(self.z, self.u, self.run, *self._step_args)
         return self._after(code, sink)
 
     def _after(self, code: int, sink: float) -> Touchdown | None:

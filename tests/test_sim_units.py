@@ -294,6 +294,9 @@ def test_fast_state_framing_is_byte_identical_to_pymavlink():
         ref = mio.pack(b, b.hil_state_quaternion_encode(t, q, *rates, *ll, *vel, ias, tas, *acc))
         assert mio.pack_hil_state_quaternion(a, t, fields) == ref
     assert a.seq == b.seq == 300 % 256
+    for _ in range(300):
+        rpm = float(rng.choice([0.0, float(rng.uniform(0, 3000)), 1e-45]))
+        assert mio.pack_raw_rpm(a, 0, rpm) == mio.pack(b, b.raw_rpm_encode(0, rpm))
 
 
 def test_stream_decoder_matches_pymavlink_on_split_and_dirty_streams():

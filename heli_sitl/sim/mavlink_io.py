@@ -112,6 +112,15 @@ def pack_hil_actuator_controls(
     )
 
 
+_RPM = mavlink.MAVLink_raw_rpm_message
+_RPM_PAYLOAD = struct.Struct(_RPM.unpacker.format)
+
+
+def pack_raw_rpm(mav: mavlink.MAVLink, index: int, frequency: float) -> bytes:
+    """RAW_RPM: rotation rate ``frequency`` [rpm] of sensor ``index``."""
+    return pack_frame(mav, _RPM.id, _RPM.crc_extra, _RPM_PAYLOAD.pack(frequency, index))
+
+
 def pack_hil_state_quaternion(mav: mavlink.MAVLink, time_usec: int, fields: tuple) -> bytes:
     """HIL_STATE_QUATERNION: ``fields`` = attitude_quaternion (4), rollspeed .. zacc (14 values),
     in the message's field order and types (integers where the message has them)."""

@@ -544,8 +544,8 @@ class SitlServer:
         sim = self.sim
         sim.run = self.run_cmd and self.armed  # sim.u is self.u: the inputs are held as received
         recording = self.options.csv is not None and (sim.frame % self.options.csv_every) == 0
-        x_prev = sim.x.copy() if recording else sim.x
-        t_prev = sim.t_us
+        if recording:
+            x_prev, t_prev = sim.x.copy(), sim.t_us
         diverged = sim.diverged
         event = sim.advance()
         if sim.diverged != diverged:
@@ -603,7 +603,7 @@ class SitlServer:
         if t_us >= nxt["rpm"]:
             nxt["rpm"] += 100000
             rpm = sim.omega * sim.vehicle["Omega_mr"] * (30.0 / math.pi)
-            bufs.append(mio.pack(mav, mav.raw_rpm_encode(0, rpm)))
+            bufs.append(mio.pack_raw_rpm(mav, 0, rpm))
         state_link = self._state_us is not None and t_us >= nxt["state"]
         state_log = self.tlog is not None and self._log_truth_us is not None and t_us >= nxt["log"]
         if state_link or state_log:

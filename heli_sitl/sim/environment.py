@@ -104,17 +104,21 @@ class Dryden:
         self.dt = float(dt)
         self.rng = rng
         self.V_min = float(V_min)
-        self.state = np.zeros(5)
-        # the discretization (updated in place): Ad, the noise factor Lq, C' and the sigmas
-        self._Ad = np.eye(5)
-        self._Lq = np.zeros((5, 5))
-        self._C = np.zeros((3, 5))
-        self._sigma = np.zeros(3)
-        self._key = np.zeros(2)  # (V, h) it was made for; V = 0: none yet
+        # all numbers of the filters in one array (fewer arguments to pass the compiled step),
+        # these views of it updated in place: the discretization (Ad, the noise factor Lq, C',
+        # the sigmas, the (V, h) it was made for, V = 0: none yet), the state and the gusts
+        self.buf = np.zeros(D_LEN)
+        self._Ad = self.buf[D_AD:D_LQ].reshape(5, 5)
+        self._Ad[:] = np.eye(5)
+        self._Lq = self.buf[D_LQ:D_C].reshape(5, 5)
+        self._C = self.buf[D_C:D_SIGMA].reshape(3, 5)
+        self._sigma = self.buf[D_SIGMA:D_KEY]
+        self._key = self.buf[D_KEY:D_X]
+        self.state = self.buf[D_X:D_GUST]
         # white noise drawn a block at a time (the same sequence); _st[0] the row used next
         self._noise = np.zeros((NOISE_BLOCK, 5))
         self._st = np.array([NOISE_BLOCK], dtype=np.int64)
-        self.gust = np.zeros(3)
+        self.gust = self.buf[D_GUST:D_LEN]
 
     def _discretize(self, V: float, h: float) -> None:
         L, sigma = dryden_scales(h, self.W20)
@@ -167,6 +171,10 @@ class Dryden:
 
 NOISE_BLOCK = 256
 DRYDEN_OK, DRYDEN_DISCRETIZE, DRYDEN_NOISE = 0, 1, 2
+# offsets in Dryden.buf: Ad (5x5), Lq (5x5), C' (3x5), sigma (3), key (2), state (5), gust (3)
+D_AD, D_LQ, D_C, D_SIGMA, D_KEY, D_X, D_GUST, D_LEN = 0, 25, 50, 65, 68, 70, 75, 78
+# offsets in Wind.buf: steady wind (3), gust axes (cos, sin) (2), the wind now (3)
+W_STEADY, W_AXES, W_VALUE, W_LEN = 0, 3, 5, 8
 
 
 @kernel
@@ -244,14 +252,18 @@ class Wind:
 
     def __init__(self, config: WindConfig, dt: float, rng: np.random.Generator) -> None:
         self.config = config
-        self.steady = np.asarray(config.steady_ned, dtype=float)
+        self.buf = np.zeros(W_LEN)  # steady, axes and value below are views of it
+        self.steady = self.buf[W_STEADY:W_AXES]
+        self.steady[:] = np.asarray(config.steady_ned, dtype=float)
         self.dryden = Dryden(config.turbulence_W20, dt, rng) if config.turbulence_W20 > 0 else None
         self.gust_axes = self.dryden.gust if self.dryden is not None else np.array([0.0, 0.0, 0.0])
-        self.value = self.steady.copy()  # NED [m/s], updated in place
+        self.value = self.buf[W_VALUE:W_LEN]  # NED [m/s], updated in place
+        self.value[:] = self.steady
         # the gust axes: u_g along the mean wind (the air's motion over the ground), else north
         st = self.steady
         chi = math.atan2(st[1], st[0]) if (st[0] or st[1]) else 0.0
-        self.axes = np.array([math.cos(chi), math.sin(chi)])
+        self.axes = self.buf[W_AXES:W_VALUE]
+        self.axes[:] = (math.cos(chi), math.sin(chi))
 
     def step(self, height_m: float, v_ned: np.ndarray) -> np.ndarray:
         """Advance one step for a vehicle at ``height_m`` above ground moving at ``v_ned``; wind NED."""
@@ -307,3 +319,21 @@ def wind_step(
     value[1] = steady[1] + s * gust[0] + c * gust[1]
     value[2] = steady[2] + gust[2]
     return DRYDEN_OK
+
+
+@kernel
+def wind_step_buf(
+    dbuf: np.ndarray,
+    noise: np.ndarray,
+    st: np.ndarray,
+    V_min: float,
+    wbuf: np.ndarray,
+    height_m: float,
+    v_ned: np.ndarray,
+) -> int:
+    """:func:`wind_step` on the arrays of ``Dryden.buf`` (``dbuf``) and ``Wind.buf`` (``wbuf``)."""
+    return wind_step(
+        dbuf[D_AD:D_LQ].reshape((5, 5)), dbuf[D_LQ:D_C].reshape((5, 5)), dbuf[D_C:D_SIGMA].reshape((3, 5)),
+        dbuf[D_SIGMA:D_KEY], noise, st, dbuf[D_KEY:D_X], V_min, dbuf[D_X:D_GUST], dbuf[D_GUST:D_LEN],
+        wbuf[W_STEADY:W_AXES], wbuf[W_AXES:W_VALUE], wbuf[W_VALUE:W_LEN], height_m, v_ned,
+    )  # fmt: skip

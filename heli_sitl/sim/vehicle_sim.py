@@ -28,7 +28,15 @@ from heli_sitl.model._jit import kernel
 from heli_sitl.model.frames import body_to_ned
 from heli_sitl.model.params import Vehicle
 from heli_sitl.sim import ground, rotor
-from heli_sitl.sim.environment import DRYDEN_OK, Wind, WindConfig, wind_airspeed, wind_step
+from heli_sitl.sim.environment import (
+    D_LEN,
+    DRYDEN_OK,
+    W_VALUE,
+    Wind,
+    WindConfig,
+    wind_airspeed,
+    wind_step_buf,
+)
 
 
 class Effect(Protocol):
@@ -183,8 +191,16 @@ def step_vehicle(
     return code
 
 
-# rotor and wind parameters of period_step: (omega, dt / run_up_s, dt / spool_down_s, skid height)
+# offsets in VehicleSim.buf: rotor and skids (omega, dt / run_up_s, dt / spool_down_s, skid
+# height), the exogenous vector e, the outputs at the start and at the end of the last period,
+# the NED velocity now, the scratch array of step_vehicle
 R_OMEGA, R_UP, R_DOWN, R_SKID = range(4)
+F_E = 4
+F_OUT_START = F_E + S.N_EXT
+F_OUT = F_OUT_START + S.N_OUT
+F_V_NED = F_OUT + S.N_OUT
+F_WORK = F_V_NED + 3
+F_LEN = F_WORK + WORK_ROWS * WORK_COLS
 
 
 @kernel
@@ -192,55 +208,57 @@ def period_step(
     z: np.ndarray,
     u: np.ndarray,
     run: bool,
-    rot: np.ndarray,
+    buf: np.ndarray,
     p: np.ndarray,
-    e: np.ndarray,
     q: np.ndarray,
     gp: np.ndarray,
     dt: float,
     substeps: int,
-    out_start: np.ndarray,
-    out_end: np.ndarray,
-    work: np.ndarray,
-    v_ned: np.ndarray,
     turbulence: bool,
-    d_Ad: np.ndarray,
-    d_Lq: np.ndarray,
-    d_C: np.ndarray,
-    d_sigma: np.ndarray,
+    dbuf: np.ndarray,
     d_noise: np.ndarray,
     d_st: np.ndarray,
-    d_key: np.ndarray,
     d_V_min: float,
-    d_x: np.ndarray,
-    d_gust: np.ndarray,
-    steady: np.ndarray,
-    axes: np.ndarray,
-    wind: np.ndarray,
+    wbuf: np.ndarray,
 ) -> int:
     """One period of :meth:`VehicleSim.advance` without effects, compiled: the rotor speed ratio
     spooled (``rotor.spool``), the wind stepped at the height of the skids above the ground and
     the airspeed of the last NED velocity (``environment.wind_step``, if ``turbulence``), both
     into ``e``, then :func:`step_vehicle` with the cyclic authority omega^2.
 
-    Returns the code of :func:`step_vehicle`, or a negative Dryden code (-1 discretize, -2 noise)
-    before anything is changed.
+    ``buf`` is ``VehicleSim.buf`` (offsets ``F_*``), ``dbuf``, ``d_noise``, ``d_st`` the Dryden
+    filters' arrays, ``wbuf`` the wind's. Returns the code of :func:`step_vehicle`, or a negative
+    Dryden code (-1 discretize, -2 noise) before anything is changed.
     """
+    e = buf[F_E:F_OUT_START]
+    v_ned = buf[F_V_NED:F_WORK]
     if turbulence:
-        code = wind_step(
-            d_Ad, d_Lq, d_C, d_sigma, d_noise, d_st, d_key, d_V_min, d_x, d_gust, steady, axes, wind,
-            -z[S.Z_N] - rot[R_SKID], v_ned,
-        )  # fmt: skip
+        code = wind_step_buf(dbuf, d_noise, d_st, d_V_min, wbuf, -z[S.Z_N] - buf[R_SKID], v_ned)
         if code != DRYDEN_OK:
             return -code
-        e[S.WIND_N] = wind[0]
-        e[S.WIND_E] = wind[1]
-        e[S.WIND_D] = wind[2]
-    omega = rot[R_OMEGA]
-    omega = min(1.0, omega + rot[R_UP]) if run else max(0.0, omega - rot[R_DOWN])
-    rot[R_OMEGA] = omega
+        e[S.WIND_N] = wbuf[W_VALUE]
+        e[S.WIND_E] = wbuf[W_VALUE + 1]
+        e[S.WIND_D] = wbuf[W_VALUE + 2]
+    omega = buf[R_OMEGA]
+    omega = min(1.0, omega + buf[R_UP]) if run else max(0.0, omega - buf[R_DOWN])
+    buf[R_OMEGA] = omega
     e[S.OMEGA_RATIO] = omega
-    return step_vehicle(z, u, omega * omega, p, e, q, gp, dt, substeps, out_start, out_end, work, v_ned)
+    work = buf[F_WORK:F_LEN].reshape((WORK_ROWS, WORK_COLS))
+    return step_vehicle(
+        z,
+        u,
+        omega * omega,
+        p,
+        e,
+        q,
+        gp,
+        dt,
+        substeps,
+        buf[F_OUT_START:F_OUT],
+        buf[F_OUT:F_V_NED],
+        work,
+        v_ned,
+    )
 
 
 @dataclass
@@ -312,13 +330,16 @@ class VehicleSim:
         self.u = np.zeros(S.N_INPUTS)  # servo commands as received
         self.run = False  # rotor run command (after the armed gate)
         rc = config.rotor
-        self._rot = np.array([0.0, self.dt / rc.run_up_s, self.dt / rc.spool_down_s, config.skids.height])
-        self.e = S.ext_neutral()
+        self.buf = np.zeros(F_LEN)  # the arrays below are views of it (offsets F_*)
+        self._rot = self.buf[0:F_E]
+        self._rot[:] = (0.0, self.dt / rc.run_up_s, self.dt / rc.spool_down_s, config.skids.height)
+        self.e = self.buf[F_E:F_OUT_START]
+        self.e[:] = S.ext_neutral()
         self.e[S.OMEGA_RATIO] = 0.0
         self.e[S.WIND_N : S.WIND_D + 1] = self.wind.value
-        self.out_start = np.zeros(S.N_OUT)  # outputs at the start of the last period (CSV row)
-        self.out = np.zeros(S.N_OUT)  # outputs now (accelerometer truth)
-        self._work = np.zeros((WORK_ROWS, WORK_COLS))
+        self.out_start = self.buf[F_OUT_START:F_OUT]  # outputs at the start of the last period (CSV row)
+        self.out = self.buf[F_OUT:F_V_NED]  # outputs now (accelerometer truth)
+        self._work = self.buf[F_WORK:F_LEN].reshape(WORK_ROWS, WORK_COLS)
         self.z[S.N_STATES :] = initial_effect_states(self.x, self.u, self.p, self.e, self.q)
         if self._delays:
             self._runtime.reset(self.x, self.u, self.e)
@@ -331,28 +352,24 @@ class VehicleSim:
             self._work,
         )  # fmt: skip
         self._was_touching = self.touching > 0
-        self.v_ned_now = np.zeros(3)  # NED velocity of the CG now [m/s]
+        self.v_ned_now = self.buf[F_V_NED:F_WORK]  # NED velocity of the CG now [m/s]
         self._fast = not self.effects and not self._delays
-        d = self.wind.dryden
-        self._wind_args = (
-            (d._Ad, d._Lq, d._C, d._sigma, d._noise, d._st, d._key, d.V_min, d.state, d.gust)
+        d, w = self.wind.dryden, self.wind
+        dryden = (
+            (d.buf, d._noise, d._st, d.V_min)
             if d is not None
-            else (np.eye(5), np.zeros((5, 5)), np.zeros((3, 5)), np.zeros(3), np.zeros((1, 5)),
-                  np.zeros(1, dtype=np.int64), np.zeros(2), 1.0, np.zeros(5), np.zeros(3))
-        )  # fmt: skip
-        w = self.wind
+            else (np.zeros(D_LEN), np.zeros((1, 5)), np.zeros(1, dtype=np.int64), 1.0)
+        )
         # period_step's arguments after (z, u, run): arrays updated in place, constants
         self._step_args = (
-            self._rot, self.p, self.e, self.q, self.gp, self.dt, self.substeps, self.out_start, self.out,
-            self._work, self.v_ned_now, w.dryden is not None, *self._wind_args, w.steady, w.axes, w.value,
+            self.buf, self.p, self.q, self.gp, self.dt, self.substeps, d is not None, *dryden, w.buf,
         )  # fmt: skip
         # load the compiled code of advance now (on copies: nothing here changes)
         wind_airspeed(w.steady, self.v_ned_now)
         period_step(
-            self.z.copy(), self.u.copy(), False, self._rot.copy(), self.p, self.e.copy(), self.q, self.gp,
-            self.dt, self.substeps, self.out_start.copy(), self.out.copy(), self._work.copy(),
-            self.v_ned_now.copy(), w.dryden is not None, *(a.copy() if isinstance(a, np.ndarray) else a
-            for a in self._wind_args), w.steady, w.axes, w.value.copy(),
+            self.z.copy(), self.u.copy(), False, self.buf.copy(), self.p, self.q, self.gp, self.dt,
+            self.substeps, d is not None, dryden[0].copy(), dryden[1].copy(), dryden[2].copy(), dryden[3],
+            w.buf.copy(),
         )  # fmt: skip
 
     @property

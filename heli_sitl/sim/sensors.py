@@ -296,6 +296,11 @@ def sensor_frame(
     values[10] = 0.0
 
 
+# offsets in Sensors.buf: IMU Gauss-Markov biases (6), IMU constants (12), magnetometer (7),
+# barometer (6), the readings (13), the GPS delay line (rows of 6)
+S_IMU_BIAS, S_IMU_C, S_MAG_C, S_BARO_C, S_VALUES, S_HIST = 0, 6, 18, 25, 31, 44
+
+
 @kernel
 def sensor_message(
     x: np.ndarray,
@@ -305,15 +310,10 @@ def sensor_message(
     st: np.ndarray,
     stream: np.ndarray,
     noise: np.ndarray,
-    imu_bias: np.ndarray,
-    imu_c: np.ndarray,
-    mag_c: np.ndarray,
-    baro_c: np.ndarray,
-    hist: np.ndarray,
+    sbuf: np.ndarray,
     record: bool,
     do_mag: bool,
     do_baro: bool,
-    values: np.ndarray,
     buf: np.ndarray,
     time_usec: int,
     fields: int,
@@ -322,10 +322,13 @@ def sensor_message(
     compid: int,
     scratch: np.ndarray,
 ) -> int:
-    """:func:`sensor_frame` then its HIL_SENSOR frame at ``buf[0:]``; returns the frame length."""
+    """:func:`sensor_frame` on the arrays of ``Sensors.buf`` (``sbuf``, offsets ``S_*``), then its
+    HIL_SENSOR frame at ``buf[0:]``; returns the frame length."""
+    values = sbuf[S_VALUES:S_HIST]
+    hist = sbuf[S_HIST:].reshape(((sbuf.shape[0] - S_HIST) // 6, 6))
     sensor_frame(
-        x, y, sbias, v_ned, st, stream, noise, imu_bias, imu_c, mag_c, baro_c, hist, record, do_mag, do_baro,
-        values,
+        x, y, sbias, v_ned, st, stream, noise, sbuf[S_IMU_BIAS:S_IMU_C], sbuf[S_IMU_C:S_MAG_C],
+        sbuf[S_MAG_C:S_BARO_C], sbuf[S_BARO_C:S_VALUES], hist, record, do_mag, do_baro, values,
     )  # fmt: skip
     return hil_sensor_frame(
         buf, 0, time_usec, values, fields, seq, sysid, compid, MSG_HIL_SENSOR, SENSOR_CRC_EXTRA, scratch
@@ -474,6 +477,17 @@ class Sensors:
         R_N, R_E = earth_radii(lat0)
         self.geo = np.array([home[0], home[1], home[2], R_N + home[2], (R_E + home[2]) * math.cos(lat0)])
         self._gps_out = np.zeros(7)
+        # the IMU, magnetometer and barometer numbers and the delay line in one array (fewer
+        # arguments to pass the compiled frame), the attributes views of it (offsets S_*)
+        self.buf = np.concatenate(
+            [self.imu_bias, self._imu_c, self._mag_c, self._baro_c, self.values, self._hist.ravel()]
+        )
+        self.imu_bias = self.buf[S_IMU_BIAS:S_IMU_C]
+        self._imu_c = self.buf[S_IMU_C:S_MAG_C]
+        self._mag_c = self.buf[S_MAG_C:S_BARO_C]
+        self._baro_c = self.buf[S_BARO_C:S_VALUES]
+        self.values = self.buf[S_VALUES:S_HIST]
+        self._hist = self.buf[S_HIST:].reshape(self.gps_delay + 1, 6)
         self._frame_args = (
             self._st,
             self._stream,
@@ -557,8 +571,8 @@ class Sensors:
         if self._st[ST_CURSOR] > self._low:
             self._refill()
         return sensor_message(
-            x, y, sensor_bias, v_ned, *self._frame_args, record, mag, baro, self.values, buf, time_usec,
-            fields, seq, sysid, compid, scratch,
+            x, y, sensor_bias, v_ned, self._st, self._stream, self._noise, self.buf, record, mag, baro,
+            buf, time_usec, fields, seq, sysid, compid, scratch,
         )  # fmt: skip
 
     # --- IMU ---------------------------------------------------------------------------------

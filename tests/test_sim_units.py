@@ -531,7 +531,7 @@ def test_compiled_actuator_input_decodes_as_pymavlink_and_applies_the_server_rul
         )
         u0 = rng.uniform(-1, 1, 4)
         u = u0.copy()
-        code = wire.actuator_in(np.frombuffer(data, np.uint8), M.id, M.crc_extra, pending, period, u, io, f32)
+        code = wire.actuator_in(data, M.id, M.crc_extra, pending, period, u, io, f32)
         if not valid:
             assert code == wire.ACT_NOT_FAST and np.array_equal(u, u0)
             continue

@@ -385,7 +385,7 @@ class SitlServer:
     def _handle(self, data: bytes) -> None:
         if self.mav.buf_len() == 0:  # the common case: one whole actuator frame, decoded directly
             code = actuator_in(
-                np.frombuffer(data, np.uint8), mio.MSG_HIL_ACTUATOR_CONTROLS, _ACT_CRC_EXTRA,
+                data, mio.MSG_HIL_ACTUATOR_CONTROLS, _ACT_CRC_EXTRA,
                 self.sim.t_us, self.period_us, self.u, self._io, self._f32,
             )  # fmt: skip
             if code != ACT_NOT_FAST:

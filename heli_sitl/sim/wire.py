@@ -231,7 +231,7 @@ def _get_f32(data: np.ndarray, off: int, scratch: np.ndarray) -> float:
 
 @kernel
 def actuator_in(
-    data: np.ndarray,
+    data: bytes,
     msg_id: int,
     crc_extra: int,
     pending_us: int,
@@ -240,7 +240,7 @@ def actuator_in(
     io: np.ndarray,
     scratch: np.ndarray,
 ) -> int:
-    """One received chunk ``data`` that is exactly one unsigned MAVLink 2 HIL_ACTUATOR_CONTROLS
+    """One received chunk ``data`` (bytes) that is exactly one unsigned MAVLink 2 HIL_ACTUATOR_CONTROLS
     frame with a good checksum, applied to the held servo inputs ``u`` (4).
 
     Returns ``ACT_NOT_FAST`` (anything else: nothing done), ``ACT_STALE`` (the answer to an older
@@ -249,7 +249,7 @@ def actuator_in(
     ``io[IO_NONFINITE]``), those beyond +-1 clamped (``io[IO_CLAMPED]``); ``io[IO_RUN]`` the rotor
     run command (control 4 >= 0.5; -1: not finite, unchanged), ``io[IO_MODE]`` the mode byte.
     """
-    n = data.shape[0]
+    n = len(data)
     if n < FRAME_OVERHEAD or data[0] != 0xFD or data[2] != 0 or n != data[1] + FRAME_OVERHEAD:
         return ACT_NOT_FAST
     if data[7] != (msg_id & 0xFF) or data[8] != ((msg_id >> 8) & 0xFF) or data[9] != (msg_id >> 16):
@@ -346,8 +346,7 @@ def warm_up() -> None:
     so that the first frames of a run are not held up by it: a stall there lets a freewheeling
     server run ahead of its client's first answer."""
     buf, f32, io = np.zeros(128, dtype=np.uint8), np.zeros(1, dtype=np.float32), np.zeros(4, dtype=np.int64)
-    # as the server calls it: on the read-only view of the received bytes (a type of its own)
-    actuator_in(np.frombuffer(b"", dtype=np.uint8), 93, 47, 0, 4000, np.zeros(4), io, f32)
+    actuator_in(b"", 93, 47, 0, 4000, np.zeros(4), io, f32)  # as the server calls it: on bytes
     hil_sensor_frame(buf, 0, 0, np.zeros(13), 0, 0, 1, 1, 107, 108, f32)
     z3 = np.zeros(3)
     hil_state_quaternion_frame(

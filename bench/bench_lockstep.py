@@ -73,8 +73,11 @@ def run(steps: int, server_cpu: int | None, client_cpu: int | None) -> tuple[flo
 
 def profile(n: int = 5000) -> dict[str, float]:
     """Per-step costs inside the server [us], measured in-process."""
+    import numpy as np
+
     from heli_sitl.model import state as S
     from heli_sitl.model.params import load_vehicle
+    from heli_sitl.sim import wire
     from heli_sitl.sim.scenario import load_scenario
     from heli_sitl.sim.server import ServerOptions, SitlServer
 
@@ -100,10 +103,20 @@ def profile(n: int = 5000) -> dict[str, float]:
     mav = srv.mav
     buf = mav.hil_actuator_controls_encode(0, [0.0] * 16, 128, 0).pack(mav)
     parser = link(255, 1)
-    timeit("decode HIL_ACTUATOR_CONTROLS, server fast path", lambda: decode_actuator_frame(buf))
+    u, io, f32 = np.zeros(4), np.zeros(4, dtype=np.int64), np.zeros(1, dtype=np.float32)
+    timeit(
+        "decode and apply HIL_ACTUATOR_CONTROLS, server (compiled)",
+        lambda: wire.actuator_in(buf, 93, 47, 4000, 4000, u, io, f32),
+    )
+    timeit("  the same decode in Python (mavlink_io)", lambda: decode_actuator_frame(buf))
     timeit("  the same with pymavlink parse_buffer", lambda: parser.parse_buffer(buf))
     vals = (0.1, 0.2, -9.8, 0.01, 0.02, 0.03, 0.3, 0.1, -0.2, 1013.0, 0.0, 10.0, 25.0)
-    timeit("encode HIL_SENSOR, server framing", lambda: pack_hil_sensor(mav, 1, vals, 7))
+    frame_buf, v = np.zeros(128, dtype=np.uint8), np.array(vals)
+    timeit(
+        "encode HIL_SENSOR, server (compiled, into a buffer)",
+        lambda: wire.hil_sensor_frame(frame_buf, 0, 1, v, 7, mav.seq, 1, 51, 107, 108, f32),
+    )
+    timeit("  the same with struct (mavlink_io)", lambda: pack_hil_sensor(mav, 1, vals, 7))
     timeit("  the same with pymavlink", lambda: mav.hil_sensor_encode(1, *vals, 7, 0).pack(mav))
     a, b = socket.socketpair()
     timeit("send 93 B + recv over a socket pair (same process)", lambda: (a.sendall(buf), b.recv(65536)))

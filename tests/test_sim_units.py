@@ -294,6 +294,9 @@ def test_fast_state_framing_is_byte_identical_to_pymavlink():
         ref = mio.pack(b, b.hil_state_quaternion_encode(t, q, *rates, *ll, *vel, ias, tas, *acc))
         assert mio.pack_hil_state_quaternion(a, t, fields) == ref
     assert a.seq == b.seq == 300 % 256
+    for _ in range(300):
+        rpm = float(rng.choice([0.0, float(rng.uniform(0, 3000)), 1e-45]))
+        assert mio.pack_raw_rpm(a, 0, rpm) == mio.pack(b, b.raw_rpm_encode(0, rpm))
 
 
 def test_stream_decoder_matches_pymavlink_on_split_and_dirty_streams():
@@ -381,3 +384,210 @@ def test_read_tlog_estimate_states(tmp_path):
     assert rec.column("delta_col")[10] == pytest.approx(0.3)  # NaN: the last good value holds
     assert np.all(np.isnan(rec.column("a_s"))) and rec.accel is None
     assert np.all(rec.extra["rotor_run"] == 1.0) and np.all(rec.extra["armed"] == 1.0)
+
+
+def test_compiled_hil_sensor_framing_is_byte_identical_to_pymavlink():
+    """heli_sitl.sim.wire frames HIL_SENSOR as pymavlink does: any float64 values (rounded to
+    float32), zeros stripped, every sequence number; beyond float32 all values clip to +-3e38."""
+    from heli_sitl.sim import mavlink_io as mio
+    from heli_sitl.sim import wire
+
+    ref = mio.link(1, 51)
+    buf, f32 = np.zeros(128, dtype=np.uint8), np.zeros(1, dtype=np.float32)
+    M = mio.mavlink.MAVLink_hil_sensor_message
+    rng = np.random.default_rng(21)
+    for k in range(600):
+        v = rng.normal(size=13) * 10.0 ** rng.integers(-3, 4, size=13)
+        if k % 9 == 0:
+            v[:] = 0.0
+        if k % 11 == 0:
+            v[int(rng.integers(0, 13))] = [np.nan, np.inf, -np.inf, 1e-40][k % 4]
+        t, f = int(rng.integers(0, 1 << 63)), int(rng.integers(0, 1 << 32))
+        if k % 13 == 0:
+            f = 0
+        seq = ref.seq
+        n = wire.hil_sensor_frame(buf, 0, t, v, f, seq, 1, 51, M.id, M.crc_extra, f32)
+        want = mio.pack(ref, ref.hil_sensor_encode(t, *[float(x) for x in v], f, 0))
+        assert buf[:n].tobytes() == want
+    # a finite value beyond float32: pymavlink refuses it; the server's rule clips all to +-3e38
+    v = np.array([1e39, -1e300, np.inf, 2.0] + [0.5] * 9)
+    n = wire.hil_sensor_frame(buf, 0, 7, v, 3, ref.seq, 1, 51, M.id, M.crc_extra, f32)
+    clipped = [3e38, -3e38, 3e38, 2.0] + [0.5] * 9
+    assert buf[:n].tobytes() == mio.pack(ref, ref.hil_sensor_encode(7, *clipped, 3, 0))
+    assert wire.crc_x25(np.frombuffer(b"123456789", dtype=np.uint8), 0, 8, ord("9")) == mio._crc16(
+        b"123456789"
+    )
+
+
+def test_compiled_period_is_the_step_by_step_period(helion, hover_trim):
+    """VehicleSim.advance in one compiled call (rotor spool, Dryden wind, physics) flies exactly as
+    the step-by-step path (rotor.spool, Wind.step, step_vehicle called from Python) does, in
+    turbulence, through the run-up, lift-off and the re-discretizations of the Dryden filters."""
+    cfg = PhysicsConfig(wind=env.WindConfig(steady_ned=(2.0, -1.0, 0.0), turbulence_W20=8.0))
+    a = VehicleSim(helion, cfg, np.random.default_rng(4))
+    b = VehicleSim(helion, cfg, np.random.default_rng(4))
+    assert a._fast and b._fast
+    b._fast = False  # the Python composition of the same steps
+    for sim in (a, b):
+        sim.set_inputs(hover_trim.u + np.array([0.0, 0.0, 0.02, 0.0]), run=True)
+    keys, top = set(), 0.0
+    for k in range(3000):
+        if k == 2500:
+            for sim in (a, b):
+                sim.run = False
+        ea, eb = a.advance(), b.advance()
+        assert (ea is None) == (eb is None)
+        keys.add(tuple(a.wind.dryden._key))
+        top = max(top, -a.x[S.Z_N])
+    assert np.array_equal(a.z, b.z) and np.array_equal(a.out, b.out) and np.array_equal(a.e, b.e)
+    assert a.omega == b.omega < 1.0 and a.touchdowns == b.touchdowns
+    assert top > SkidConfig().height + 0.2  # it lifted off
+    assert len(keys) > 3  # the filters were re-discretized as the height and airspeed changed
+    assert np.max(np.abs(a.wind.value - a.wind.steady)) > 0.0
+
+
+def test_compiled_state_message_is_pymavlinks_of_the_true_state():
+    """heli_sitl.sim.wire's HIL_STATE_QUATERNION equals pymavlink's encoding of the fields computed
+    with the frames module (euler_to_quat, ned_to_geodetic), over random states, far positions and
+    out-of-range values (clamped; NaN to 0)."""
+    from heli_sitl.model.frames import earth_radii, euler_to_quat
+    from heli_sitl.sim import mavlink_io as mio
+    from heli_sitl.sim import wire
+
+    def i(v, lo, hi):
+        return 0 if not math.isfinite(v) else (lo if v < lo else (hi if v > hi else round(v)))
+
+    home = (1.2966, 103.7764, 25.0)
+    lat0 = math.radians(home[0])
+    R_N, R_E = earth_radii(lat0)
+    geo = np.array([*home, R_N + home[2], (R_E + home[2]) * math.cos(lat0)])
+    ref = mio.link(1, 51)
+    buf, f32 = np.zeros(128, dtype=np.uint8), np.zeros(1, dtype=np.float32)
+    M = mio.mavlink.MAVLink_hil_state_quaternion_message
+    rng = np.random.default_rng(30)
+    for k in range(500):
+        x = rng.normal(size=S.N_STATES) * 10.0 ** rng.integers(-2, 3)
+        x[S.X_N : S.Z_N + 1] = rng.normal(size=3) * 10.0 ** rng.integers(0, 8)
+        v, e, acc = rng.normal(size=3) * 10.0 ** rng.integers(-1, 4), S.ext_neutral(), rng.normal(size=3) * 30
+        e[S.WIND_N : S.WIND_D + 1] = rng.normal(size=3) * 5
+        if k % 17 == 0:
+            v[int(rng.integers(0, 3))] = np.nan
+        t = int(rng.integers(0, 1 << 62))
+        n = wire.hil_state_quaternion_frame(
+            buf, 0, t, x, v, e, acc, geo, ref.seq, 1, 51, M.id, M.crc_extra, f32
+        )
+        q = [float(c) for c in euler_to_quat(x[S.PHI], x[S.THETA], x[S.PSI])]
+        lat, lon, alt = ned_to_geodetic(x[S.X_N], x[S.Y_N], x[S.Z_N], *home)
+        air = math.hypot(v[0] - e[S.WIND_N], v[1] - e[S.WIND_E], v[2] - e[S.WIND_D])
+        tas = i(air * 100.0, 0, 65535)
+        g = 1000.0 / 9.80665
+        msg = ref.hil_state_quaternion_encode(
+            t, q, float(x[S.P]), float(x[S.Q]), float(x[S.R]),
+            i(lat * 1e7, -(2**31), 2**31 - 1), i(lon * 1e7, -(2**31), 2**31 - 1),
+            i(alt * 1000.0, -(2**31), 2**31 - 1),
+            *(i(c * 100.0, -32768, 32767) for c in v), tas, tas, *(i(c * g, -32768, 32767) for c in acc),
+        )  # fmt: skip
+        assert buf[:n].tobytes() == mio.pack(ref, msg)
+
+
+def test_compiled_actuator_input_decodes_as_pymavlink_and_applies_the_server_rules():
+    """wire.actuator_in accepts exactly the whole, unsigned, well-checked HIL_ACTUATOR_CONTROLS
+    frames pymavlink accepts, and applies them as the server's rules say: stale answers ignored,
+    non-finite controls skipped and counted, beyond +-1 clamped and counted, run at >= 0.5."""
+    from heli_sitl.sim import mavlink_io as mio
+    from heli_sitl.sim import wire
+
+    tx = mio.link(255, 1)
+    M = mio.mavlink.MAVLink_hil_actuator_controls_message
+    rng = np.random.default_rng(31)
+    f32, io = np.zeros(1, dtype=np.float32), np.zeros(4, dtype=np.int64)
+    period, pending = 4000, 40_000_000
+    special = [np.nan, np.inf, -np.inf, 1.5, -7.0, 1.0, -1.0, 0.5, 0.4999]
+    for k in range(2000):
+        c = [float(np.float32(v)) for v in rng.uniform(-1.3, 1.3, 16)]
+        if k % 3 == 0:
+            c[int(rng.integers(0, 5))] = float(rng.choice(special))
+        if k % 10 == 0:
+            c = [0.0] * 16  # trailing zeros trimmed down to the header's minimum
+        t = int(
+            rng.choice([pending, pending - period, pending - 1_004_000, pending - 3, 0, 1 << 63, 1 << 40])
+        )
+        mode = int(rng.integers(0, 256))
+        buf = bytearray(mio.pack_hil_actuator_controls(tx, t, c, mode, int(rng.integers(0, 1 << 62))))
+        if k % 7 == 0:  # damaged: a flipped bit, a missing or an extra byte, another message
+            kind = k % 4
+            if kind == 0:
+                buf[int(rng.integers(0, len(buf)))] ^= 1 << int(rng.integers(0, 8))
+            elif kind == 1:
+                buf = buf[:-1]
+            elif kind == 2:
+                buf += b"\x00"
+            else:
+                buf = bytearray(mio.pack(tx, tx.heartbeat_encode(2, 3, 0, 0, 4)))
+        data = bytes(buf)
+        parsed = [m for m in (mio.link(1, 51).parse_buffer(data) or []) if m.get_msgId() >= 0]
+        valid = (
+            len(parsed) == 1 and parsed[0].get_msgId() == M.id and len(parsed[0].get_msgbuf()) == len(data)
+        )
+        u0 = rng.uniform(-1, 1, 4)
+        u = u0.copy()
+        code = wire.actuator_in(data, M.id, M.crc_extra, pending, period, u, io, f32)
+        if not valid:
+            assert code == wire.ACT_NOT_FAST and np.array_equal(u, u0)
+            continue
+        m = parsed[0]
+        if 0 < m.time_usec < pending and m.time_usec % period == 0 and pending - m.time_usec <= 1_000_000:
+            assert code == wire.ACT_STALE and np.array_equal(u, u0)
+            continue
+        assert code == wire.ACT_APPLIED
+        want, nonfinite, clamped = u0.copy(), 0, 0
+        for i in range(4):
+            v = m.controls[i]
+            if not math.isfinite(v):
+                nonfinite += 1
+            elif abs(v) > 1.0:
+                clamped += 1
+                want[i] = math.copysign(1.0, v)
+            else:
+                want[i] = v
+        run = m.controls[4]
+        nonfinite += not math.isfinite(run)
+        assert np.array_equal(u, want)
+        assert io[wire.IO_NONFINITE] == nonfinite and io[wire.IO_CLAMPED] == clamped
+        assert io[wire.IO_RUN] == ((run >= 0.5) if math.isfinite(run) else -1)
+        assert io[wire.IO_MODE] == m.mode
+
+
+def test_compiled_gps_message_is_pymavlinks_of_the_report():
+    """wire.hil_gps_frame equals pymavlink's HIL_GPS of the report's fields (1e-7 deg, mm, cm,
+    cm/s, course in cdeg or 65535 when slow, accuracies 65535 without a fix), clamped into range."""
+    from heli_sitl.sim import mavlink_io as mio
+    from heli_sitl.sim import wire
+
+    def i(v, lo, hi):
+        return 0 if not math.isfinite(v) else (lo if v < lo else (hi if v > hi else round(v)))
+
+    ref = mio.link(1, 51)
+    buf = np.zeros(128, dtype=np.uint8)
+    M = mio.mavlink.MAVLink_hil_gps_message
+    rng = np.random.default_rng(32)
+    for k in range(1000):
+        fix = bool(k % 5)
+        lat, lon = float(rng.uniform(-90, 90)), float(rng.uniform(-180, 180))
+        alt, eph, epv = float(rng.normal() * 10.0 ** rng.integers(0, 8)), float(rng.uniform(0, 900)), 3.5
+        vn, ve, vd = (float(v) for v in rng.normal(size=3) * 10.0 ** rng.integers(-2, 3))
+        if k % 13 == 0:
+            ve = -0.0 if k % 2 else 0.0
+        t, sats = int(rng.integers(0, 1 << 62)), int(rng.integers(0, 30))
+        n = wire.hil_gps_frame(
+            buf, 0, t, fix, lat, lon, alt, eph, epv, vn, ve, vd, sats, ref.seq, 1, 51, M.id, M.crc_extra
+        )
+        gs = math.hypot(vn, ve)
+        cog = i(math.degrees(math.atan2(ve, vn)) % 360.0 * 100.0, 0, 35999) if gs > 0.5 else 65535
+        msg = ref.hil_gps_encode(
+            t, 3 if fix else 1, i(lat * 1e7, -(2**31), 2**31 - 1), i(lon * 1e7, -(2**31), 2**31 - 1),
+            i(alt * 1000.0, -(2**31), 2**31 - 1), i(eph * 100.0, 0, 65535) if fix else 65535,
+            i(epv * 100.0, 0, 65535) if fix else 65535, i(gs * 100.0, 0, 65534), i(vn * 100.0, -32768, 32767),
+            i(ve * 100.0, -32768, 32767), i(vd * 100.0, -32768, 32767), cog, sats, 0, 0,
+        )  # fmt: skip
+        assert buf[:n].tobytes() == mio.pack(ref, msg)

@@ -21,16 +21,27 @@ import numpy as np
 
 from heli_sitl.effects import EffectSet
 from heli_sitl.model import state as S
-from heli_sitl.model.frames import R_n_b, euler_to_quat, geodetic_to_ned, ned_to_geodetic
+from heli_sitl.model.frames import earth_radii, euler_to_quat, geodetic_to_ned, ned_to_geodetic
 from heli_sitl.model.params import Vehicle
 from heli_sitl.recording import from_model, write_csv
 from heli_sitl.sim import mavlink_io as mio
+from heli_sitl.sim import wire
 from heli_sitl.sim.faults import FaultSet
 from heli_sitl.sim.mavlink_io import mavlink
 from heli_sitl.sim.scenario import Scenario
 from heli_sitl.sim.sensors import GpsFix, Sensors
 from heli_sitl.sim.vehicle_sim import Effect, VehicleSim
+from heli_sitl.sim.wire import (
+    ACT_NOT_FAST,
+    ACT_STALE,
+    actuator_in,
+    hil_gps_frame,
+    hil_state_quaternion_frame,
+)
 
+_GPS_CRC_EXTRA = mavlink.MAVLink_hil_gps_message.crc_extra
+_ACT_CRC_EXTRA = mavlink.MAVLink_hil_actuator_controls_message.crc_extra
+_STATE_CRC_EXTRA = mavlink.MAVLink_hil_state_quaternion_message.crc_extra
 DEFAULT_STATE_INTERVAL_US = 20000  # HIL_STATE_QUATERNION when asked with interval 0: 50 Hz
 
 
@@ -76,13 +87,6 @@ _FAILURE_TYPES = {
     mavlink.FAILURE_TYPE_STUCK: "stuck",
     mavlink.FAILURE_TYPE_WRONG: "wrong",
 }
-
-
-def _i(v: float, lo: int, hi: int) -> int:
-    """A finite value rounded and clamped into an integer field's range (NaN becomes 0)."""
-    if not math.isfinite(v):
-        return 0
-    return lo if v < lo else (hi if v > hi else round(v))
 
 
 class SitlServer:
@@ -135,8 +139,15 @@ class SitlServer:
         self._stop = False
         self._gps_was_lost = False
         self._last_gps_fix = True
-        self._mag = np.zeros(3)
-        self._baro = (0.0, 0.0, 0.0)
+        self._out = np.zeros(128, dtype=np.uint8)  # the HIL_SENSOR frame being built
+        self._f32 = np.zeros(1, dtype=np.float32)  # scratch of the float32 packing
+        self._io = np.zeros(4, dtype=np.int64)  # wire.actuator_in's results
+        lat0 = math.radians(scenario.home[0])
+        R_N, R_E = earth_radii(lat0)
+        alt0 = scenario.home[2]
+        self._geo = np.array(
+            [scenario.home[0], scenario.home[1], alt0, R_N + alt0, (R_E + alt0) * math.cos(lat0)]
+        )
         self._extra: list[bytes] = []  # event messages for the next frame
         self._frame_bufs: list[bytes] = []
         # lockstep real-time factor: simulated and wall time spent in lockstep
@@ -160,6 +171,7 @@ class SitlServer:
             from heli_sitl.sim.zenoh_pub import ZenohPublisher
 
             self.zenoh = ZenohPublisher(options.zenoh_connect, options.zenoh_listen, log=log)
+        wire.warm_up()  # the compiled frame code loaded before the first frame
         self._frame_now()  # the frame at t = 0, ready to send
 
     # --- public ----------------------------------------------------------------------------------
@@ -391,9 +403,12 @@ class SitlServer:
     # --- incoming messages -------------------------------------------------------------------------
     def _handle(self, data: bytes) -> None:
         if self.mav.buf_len() == 0:  # the common case: one whole actuator frame, decoded directly
-            frame = mio.decode_actuator_frame(data)
-            if frame is not None:
-                self._on_actuator(frame)
+            code = actuator_in(
+                data, mio.MSG_HIL_ACTUATOR_CONTROLS, _ACT_CRC_EXTRA,
+                self.sim.t_us, self.period_us, self.u, self._io, self._f32,
+            )  # fmt: skip
+            if code != ACT_NOT_FAST:
+                self._on_actuator_frame(code, data)
                 return
         try:
             msgs = self.mav.parse_buffer(data)
@@ -442,6 +457,29 @@ class SitlServer:
         else:
             self.stats["nonfinite"] += 1
         self.armed = bool(msg.mode & mio.ARMED)
+        self._step()
+
+    def _on_actuator_frame(self, code: int, data: bytes) -> None:
+        """:meth:`_on_actuator` of a frame ``wire.actuator_in`` decoded and applied (``code``)."""
+        if self.tlog is not None:
+            self.tlog.write(self.sim.t_us, data)
+        stats = self.stats
+        if code == ACT_STALE:  # the answer to an older frame (answered already, or sent freewheeling)
+            stats["stale_answers"] += 1
+            return
+        io = self._io
+        nonfinite, clamped, run, mode = io.tolist()
+        if nonfinite:
+            stats["nonfinite"] += nonfinite
+        if clamped:
+            stats["clamped"] += clamped
+        if run >= 0:
+            self.run_cmd = run == 1
+        self.armed = bool(mode & mio.ARMED)
+        self._step()
+
+    def _step(self) -> None:
+        """Answered: advance one period and send the next frame (lockstep begins at the first)."""
         if not self.lockstep:
             self.lockstep = True
             self._cpu_lockstep = time.process_time()
@@ -525,8 +563,8 @@ class SitlServer:
         sim = self.sim
         sim.run = self.run_cmd and self.armed  # sim.u is self.u: the inputs are held as received
         recording = self.options.csv is not None and (sim.frame % self.options.csv_every) == 0
-        x_prev = sim.x.copy() if recording else sim.x
-        t_prev = sim.t_us
+        if recording:
+            x_prev, t_prev = sim.x.copy(), sim.t_us
         diverged = sim.diverged
         event = sim.advance()
         if sim.diverged != diverged:
@@ -559,8 +597,9 @@ class SitlServer:
         nxt = self._next
         bufs = self._extra
         self._extra = []
-        v_ned = sim.v_ned()
-        sens.record_truth(x[0:3], v_ned)
+        gps_due = self._gps_us is not None and t_us >= nxt["gps"]
+        if gps_due:  # the truth recorded before the GPS reads its delay line (else in sens.frame)
+            sens.record_truth(x[0:3], sim.v_ned_now)
         if t_us >= nxt["hb"]:
             nxt["hb"] += 1000000
             bufs.append(
@@ -575,7 +614,7 @@ class SitlServer:
                     ),
                 )
             )
-        if self._gps_us is not None and t_us >= nxt["gps"]:
+        if gps_due:
             nxt["gps"] = (
                 t_us + self._gps_us if nxt["gps"] + self._gps_us <= t_us else nxt["gps"] + self._gps_us
             )
@@ -583,11 +622,11 @@ class SitlServer:
         if t_us >= nxt["rpm"]:
             nxt["rpm"] += 100000
             rpm = sim.omega * sim.vehicle["Omega_mr"] * (30.0 / math.pi)
-            bufs.append(mio.pack(mav, mav.raw_rpm_encode(0, rpm)))
+            bufs.append(mio.pack_raw_rpm(mav, 0, rpm))
         state_link = self._state_us is not None and t_us >= nxt["state"]
         state_log = self.tlog is not None and self._log_truth_us is not None and t_us >= nxt["log"]
         if state_link or state_log:
-            buf = self._state_message(t_us, v_ned)
+            buf = self._state_message(t_us)
             if state_link:
                 nxt["state"] += self._state_us  # type: ignore[operator]
                 if nxt["state"] <= t_us:
@@ -597,34 +636,44 @@ class SitlServer:
                 self.tlog.write(t_us, buf)
             if state_log:
                 nxt["log"] += self._log_truth_us  # type: ignore[operator]
-        imu = sens.sample_imu(*sim.imu_truth())
         flags = mio.ACCEL_BITS | mio.GYRO_BITS
-        if t_us >= nxt["mag"]:
+        mag = t_us >= nxt["mag"]
+        if mag:
             nxt["mag"] += self._mag_us
             flags |= mio.MAG_BITS
-            self._mag = sens.sample_mag(R_n_b(x[S.PHI], x[S.THETA], x[S.PSI]))
-        if t_us >= nxt["baro"]:
+        baro = t_us >= nxt["baro"]
+        if baro:
             nxt["baro"] += self._baro_us
             flags |= mio.BARO_BITS
-            self._baro = sens.sample_baro(self.home[2] - x[S.Z_N])
-        m, b = self._mag, self._baro
-        values = (imu[0], imu[1], imu[2], imu[3], imu[4], imu[5], m[0], m[1], m[2], b[0], 0.0, b[1], b[2])
         if self.faults.any:
-            values, flags = self._faulty(sim.t, values, flags)
-        try:
-            self.pending = mio.pack_hil_sensor(mav, t_us, values, flags)
-        except (OverflowError, struct.error):  # a reading beyond float32 (a vehicle far out of its envelope)
-            values = tuple(float(np.clip(v, -3e38, 3e38)) for v in values)
-            self.pending = mio.pack_hil_sensor(mav, t_us, values, flags)
+            values = sens.frame(x, sim.out, sim.sensor_bias, sim.v_ned_now, not gps_due, mag, baro)
+            self.pending = self._faulty_sensor(sim.t, t_us, tuple(values.tolist()), flags)
+        else:
+            n = sens.frame_message(
+                x, sim.out, sim.sensor_bias, sim.v_ned_now, not gps_due, mag, baro, self._out, t_us, flags,
+                mav.seq, mav.srcSystem, mav.srcComponent, self._f32,
+            )  # fmt: skip
+            mav.seq = (mav.seq + 1) & 0xFF
+            self.pending = self._out[:n].tobytes()
         bufs.append(self.pending)
         self._frame_bufs = bufs
         if self.zenoh is not None:
             zn = self._zenoh_state_us
             if zn is not None and t_us >= nxt["z"]:
                 nxt["z"] += zn
-                self._publish_state(t_us, v_ned)
+                self._publish_state(t_us, sim.v_ned())
             if t_us % 1000000 == 0:
                 self._publish_sim()
+
+    def _faulty_sensor(self, t: float, t_us: int, values: tuple, flags: int) -> bytes:
+        """HIL_SENSOR of the readings ``values`` as the faulty units deliver them at ``t`` [s]."""
+        mav = self.mav
+        values, flags = self._faulty(t, values, flags)
+        try:
+            return mio.pack_hil_sensor(mav, t_us, values, flags)
+        except (OverflowError, struct.error):  # a reading beyond float32 (a vehicle far out of its envelope)
+            values = tuple(float(np.clip(v, -3e38, 3e38)) for v in values)
+            return mio.pack_hil_sensor(mav, t_us, values, flags)
 
     def _faulty(self, t: float, values: tuple, flags: int) -> tuple[tuple, int]:
         """The HIL_SENSOR values and flags as the faulty units deliver them at ``t``."""
@@ -676,18 +725,14 @@ class SitlServer:
                 "GPS fix lost" if not fix.fix else "GPS fix regained", mavlink.MAV_SEVERITY_WARNING
             )
         vn, ve, vd = fix.vel_ned
-        gs = math.hypot(vn, ve)
-        cog = _i(math.degrees(math.atan2(ve, vn)) % 360.0 * 100.0, 0, 35999) if gs > 0.5 else 65535
-        fix_type = 3 if fix.fix else 1
-        msg = self.mav.hil_gps_encode(
-            fix.time_usec, fix_type, _i(fix.lat_deg * 1e7, -(2**31), 2**31 - 1),
-            _i(fix.lon_deg * 1e7, -(2**31), 2**31 - 1), _i(fix.alt_m * 1000.0, -(2**31), 2**31 - 1),
-            _i(fix.eph_m * 100.0, 0, 65535) if fix.fix else 65535,
-            _i(fix.epv_m * 100.0, 0, 65535) if fix.fix else 65535,
-            _i(gs * 100.0, 0, 65534), _i(vn * 100.0, -32768, 32767), _i(ve * 100.0, -32768, 32767),
-            _i(vd * 100.0, -32768, 32767), cog, fix.satellites, 0, 0,
+        mav = self.mav
+        n = hil_gps_frame(
+            self._out, 0, fix.time_usec, fix.fix, fix.lat_deg, fix.lon_deg, fix.alt_m, fix.eph_m,
+            fix.epv_m, vn, ve, vd, fix.satellites, mav.seq, mav.srcSystem, mav.srcComponent,
+            mio.MSG_HIL_GPS, _GPS_CRC_EXTRA,
         )  # fmt: skip
-        return mio.pack(self.mav, msg)
+        mav.seq = (mav.seq + 1) & 0xFF
+        return self._out[:n].tobytes()
 
     def _faulty_gps(self, t_us: int, fix: GpsFix) -> GpsFix:
         """The GPS report as a faulty receiver delivers it (position and velocity in NED)."""
@@ -700,24 +745,15 @@ class SitlServer:
         lat, lon, alt = ned_to_geodetic(out[0], out[1], out[2], *self.home)
         return dataclasses.replace(fix, lat_deg=lat, lon_deg=lon, alt_m=alt, vel_ned=tuple(out[3:6]))
 
-    def _state_message(self, t_us: int, v_ned: tuple[float, float, float]) -> bytes:
+    def _state_message(self, t_us: int) -> bytes:
         """HIL_STATE_QUATERNION of the true state now (position geodetic, velocity NED, body rates)."""
-        sim = self.sim
-        x, e, acc = sim.x, sim.e, sim.accel
-        q = euler_to_quat(x[S.PHI], x[S.THETA], x[S.PSI])
-        lat, lon, alt = ned_to_geodetic(x[S.X_N], x[S.Y_N], x[S.Z_N], *self.home)
-        g = 1000.0 / 9.80665  # milli-g
-        air = math.hypot(v_ned[0] - e[S.WIND_N], v_ned[1] - e[S.WIND_E], v_ned[2] - e[S.WIND_D])
-        tas = _i(air * 100.0, 0, 65535)
-        fields = (
-            float(q[0]), float(q[1]), float(q[2]), float(q[3]), float(x[S.P]), float(x[S.Q]), float(x[S.R]),
-            _i(lat * 1e7, -(2**31), 2**31 - 1), _i(lon * 1e7, -(2**31), 2**31 - 1),
-            _i(alt * 1000.0, -(2**31), 2**31 - 1),
-            _i(v_ned[0] * 100.0, -32768, 32767), _i(v_ned[1] * 100.0, -32768, 32767),
-            _i(v_ned[2] * 100.0, -32768, 32767), tas, tas,
-            _i(acc[0] * g, -32768, 32767), _i(acc[1] * g, -32768, 32767), _i(acc[2] * g, -32768, 32767),
+        sim, mav = self.sim, self.mav
+        n = hil_state_quaternion_frame(
+            self._out, 0, t_us, sim.x, sim.v_ned_now, sim.e, sim.accel, self._geo, mav.seq,
+            mav.srcSystem, mav.srcComponent, mio.MSG_HIL_STATE_QUATERNION, _STATE_CRC_EXTRA, self._f32,
         )  # fmt: skip
-        return mio.pack_hil_state_quaternion(self.mav, t_us, fields)
+        mav.seq = (mav.seq + 1) & 0xFF
+        return self._out[:n].tobytes()
 
     # --- zenoh -----------------------------------------------------------------------------------------
     def _publish_state(self, t_us: int, v_ned: tuple[float, float, float]) -> None:

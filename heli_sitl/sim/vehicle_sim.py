@@ -28,7 +28,15 @@ from heli_sitl.model._jit import kernel
 from heli_sitl.model.frames import body_to_ned
 from heli_sitl.model.params import Vehicle
 from heli_sitl.sim import ground, rotor
-from heli_sitl.sim.environment import Wind, WindConfig
+from heli_sitl.sim.environment import (
+    D_LEN,
+    DRYDEN_OK,
+    W_VALUE,
+    Wind,
+    WindConfig,
+    wind_airspeed,
+    wind_step_buf,
+)
 
 
 class Effect(Protocol):
@@ -183,6 +191,76 @@ def step_vehicle(
     return code
 
 
+# offsets in VehicleSim.buf: rotor and skids (omega, dt / run_up_s, dt / spool_down_s, skid
+# height), the exogenous vector e, the outputs at the start and at the end of the last period,
+# the NED velocity now, the scratch array of step_vehicle
+R_OMEGA, R_UP, R_DOWN, R_SKID = range(4)
+F_E = 4
+F_OUT_START = F_E + S.N_EXT
+F_OUT = F_OUT_START + S.N_OUT
+F_V_NED = F_OUT + S.N_OUT
+F_WORK = F_V_NED + 3
+F_LEN = F_WORK + WORK_ROWS * WORK_COLS
+
+
+@kernel
+def period_step(
+    z: np.ndarray,
+    u: np.ndarray,
+    run: bool,
+    buf: np.ndarray,
+    p: np.ndarray,
+    q: np.ndarray,
+    gp: np.ndarray,
+    dt: float,
+    substeps: int,
+    turbulence: bool,
+    dbuf: np.ndarray,
+    d_noise: np.ndarray,
+    d_st: np.ndarray,
+    d_V_min: float,
+    wbuf: np.ndarray,
+) -> int:
+    """One period of :meth:`VehicleSim.advance` without effects, compiled: the rotor speed ratio
+    spooled (``rotor.spool``), the wind stepped at the height of the skids above the ground and
+    the airspeed of the last NED velocity (``environment.wind_step``, if ``turbulence``), both
+    into ``e``, then :func:`step_vehicle` with the cyclic authority omega^2.
+
+    ``buf`` is ``VehicleSim.buf`` (offsets ``F_*``), ``dbuf``, ``d_noise``, ``d_st`` the Dryden
+    filters' arrays, ``wbuf`` the wind's. Returns the code of :func:`step_vehicle`, or a negative
+    Dryden code (-1 discretize, -2 noise) before anything is changed.
+    """
+    e = buf[F_E:F_OUT_START]
+    v_ned = buf[F_V_NED:F_WORK]
+    if turbulence:
+        code = wind_step_buf(dbuf, d_noise, d_st, d_V_min, wbuf, -z[S.Z_N] - buf[R_SKID], v_ned)
+        if code != DRYDEN_OK:
+            return -code
+        e[S.WIND_N] = wbuf[W_VALUE]
+        e[S.WIND_E] = wbuf[W_VALUE + 1]
+        e[S.WIND_D] = wbuf[W_VALUE + 2]
+    omega = buf[R_OMEGA]
+    omega = min(1.0, omega + buf[R_UP]) if run else max(0.0, omega - buf[R_DOWN])
+    buf[R_OMEGA] = omega
+    e[S.OMEGA_RATIO] = omega
+    work = buf[F_WORK:F_LEN].reshape((WORK_ROWS, WORK_COLS))
+    return step_vehicle(
+        z,
+        u,
+        omega * omega,
+        p,
+        e,
+        q,
+        gp,
+        dt,
+        substeps,
+        buf[F_OUT_START:F_OUT],
+        buf[F_OUT:F_V_NED],
+        work,
+        v_ned,
+    )
+
+
 @dataclass
 class Touchdown:
     """A touchdown: simulated time [s], sink rate at contact [m/s], and whether it was hard."""
@@ -239,6 +317,7 @@ class VehicleSim:
         self.effect_set = effect_set if effect_set is not None else EffectSet()
         self._runtime = self.effect_set.runtime(vehicle, self.dt)
         self.q = self._runtime.vec.q
+        self.sensor_bias = self._runtime.vec.bias  # the sensor_bias effect's offsets (Runtime.measure)
         self._delays = bool(np.any(self._runtime.vec.delay > 0.0))
         self.z = np.zeros(NZ)  # model state then effect states
         self.x = self.z[: S.N_STATES]  # the model state (a view of z)
@@ -250,13 +329,17 @@ class VehicleSim:
         )
         self.u = np.zeros(S.N_INPUTS)  # servo commands as received
         self.run = False  # rotor run command (after the armed gate)
-        self.omega = 0.0
-        self.e = S.ext_neutral()
+        rc = config.rotor
+        self.buf = np.zeros(F_LEN)  # the arrays below are views of it (offsets F_*)
+        self._rot = self.buf[0:F_E]
+        self._rot[:] = (0.0, self.dt / rc.run_up_s, self.dt / rc.spool_down_s, config.skids.height)
+        self.e = self.buf[F_E:F_OUT_START]
+        self.e[:] = S.ext_neutral()
         self.e[S.OMEGA_RATIO] = 0.0
         self.e[S.WIND_N : S.WIND_D + 1] = self.wind.value
-        self.out_start = np.zeros(S.N_OUT)  # outputs at the start of the last period (CSV row)
-        self.out = np.zeros(S.N_OUT)  # outputs now (accelerometer truth)
-        self._work = np.zeros((WORK_ROWS, WORK_COLS))
+        self.out_start = self.buf[F_OUT_START:F_OUT]  # outputs at the start of the last period (CSV row)
+        self.out = self.buf[F_OUT:F_V_NED]  # outputs now (accelerometer truth)
+        self._work = self.buf[F_WORK:F_LEN].reshape(WORK_ROWS, WORK_COLS)
         self.z[S.N_STATES :] = initial_effect_states(self.x, self.u, self.p, self.e, self.q)
         if self._delays:
             self._runtime.reset(self.x, self.u, self.e)
@@ -269,7 +352,34 @@ class VehicleSim:
             self._work,
         )  # fmt: skip
         self._was_touching = self.touching > 0
-        self.v_ned_now = np.zeros(3)  # NED velocity of the CG now [m/s]
+        self.v_ned_now = self.buf[F_V_NED:F_WORK]  # NED velocity of the CG now [m/s]
+        self._fast = not self.effects and not self._delays
+        d, w = self.wind.dryden, self.wind
+        dryden = (
+            (d.buf, d._noise, d._st, d.V_min)
+            if d is not None
+            else (np.zeros(D_LEN), np.zeros((1, 5)), np.zeros(1, dtype=np.int64), 1.0)
+        )
+        # period_step's arguments after (z, u, run): arrays updated in place, constants
+        self._step_args = (
+            self.buf, self.p, self.q, self.gp, self.dt, self.substeps, d is not None, *dryden, w.buf,
+        )  # fmt: skip
+        # load the compiled code of advance now (on copies: nothing here changes)
+        wind_airspeed(w.steady, self.v_ned_now)
+        period_step(
+            self.z.copy(), self.u.copy(), False, self.buf.copy(), self.p, self.q, self.gp, self.dt,
+            self.substeps, d is not None, dryden[0].copy(), dryden[1].copy(), dryden[2].copy(), dryden[3],
+            w.buf.copy(),
+        )  # fmt: skip
+
+    @property
+    def omega(self) -> float:
+        """Rotor speed ratio Omega_mr / Omega_mr,nominal now."""
+        return float(self._rot[R_OMEGA])
+
+    @omega.setter
+    def omega(self, value: float) -> None:
+        self._rot[R_OMEGA] = value
 
     @property
     def t_us(self) -> int:
@@ -308,6 +418,33 @@ class VehicleSim:
 
     def advance(self) -> Touchdown | None:
         """One sensor period of physics; returns a touchdown event if one happened in it."""
+        if not self._fast:
+            return self._advance_effects()
+        sink = self.v_ned_now[2]
+        code = period_step(self.z, self.u, self.run, *self._step_args)
+        while code < 0:  # the Dryden filters need a new discretization or noise block first
+            w = self.wind
+            height = -self.x[S.Z_N] - self.config.skids.height
+            w.dryden.prepare(-code, height, wind_airspeed(w.steady, self.v_ned_now))  # type: ignore[union-attr]
+            code = period_step(self.z, self.u, self.run, *self._step_args)
+        return self._after(code, sink)
+
+    def _after(self, code: int, sink: float) -> Touchdown | None:
+        """Bookkeeping after a period: contact, the domain check, the touchdown event."""
+        self.touching = code % 1000
+        if code >= 1000:
+            self.diverged += 1
+        self.frame += 1
+        event = None
+        touching = self.touching > 0
+        if touching and not self._was_touching:
+            event = Touchdown(self.t, float(sink), bool(sink > self.config.skids.hard_landing_speed))
+            self.touchdowns.append(event)
+        self._was_touching = touching
+        return event
+
+    def _advance_effects(self) -> Touchdown | None:
+        """:meth:`advance` with effect objects or actuator delays (step by step in Python)."""
         x = self.x
         t = self.t
         self.omega = rotor.spool(self.omega, self.run, self.dt, self.config.rotor)
@@ -328,16 +465,7 @@ class VehicleSim:
             self.z, u, rotor.cyclic_authority(self.omega), self.p, e, self.q, self.gp, self.dt,
             self.substeps, self.out_start, self.out, self._work, self.v_ned_now,
         )  # fmt: skip
-        self.touching = code % 1000
-        if code >= 1000:
-            self.diverged += 1
-        self.frame += 1
+        event = self._after(code, sink)
         for eff in self.effects:
             eff.advance(t, self.dt, x, self._work[W_U_EFF, : S.N_INPUTS])
-        event = None
-        touching = self.touching > 0
-        if touching and not self._was_touching:
-            event = Touchdown(self.t, float(sink), bool(sink > self.config.skids.hard_landing_speed))
-            self.touchdowns.append(event)
-        self._was_touching = touching
         return event

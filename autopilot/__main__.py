@@ -6,6 +6,13 @@ heli-autopilot [--instance N] [--host H] [--port P] [--gcs-bind PORT] [--gcs-tar
 
 from __future__ import annotations
 
+import os
+
+# BLAS single-threaded, set before numpy loads it: the matrices here are small, and worker threads
+# would spin on the CPU the SITL needs (see heli_sitl.cli.PROCESS_ENV); a value the user set wins
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
 import argparse
 import signal
 import sys

@@ -27,6 +27,14 @@ COMMANDS: dict[str, str] = {
 }
 
 
+# Environment defaults of the commands whose process runs in lockstep with another: BLAS single-
+# threaded. Their matrices are small (the Dryden filters' discretization), and BLAS worker threads
+# that wake for them then spin on the CPU the other process needs (the hover mission at --speed max,
+# the two processes on two CPUs: 27.9x with the threads, 31.0x without, four runs each). Set before
+# numpy is first imported; a value the user set wins.
+PROCESS_ENV: dict[str, dict[str, str]] = {"sim": {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}}
+
+
 class CliError(Exception):
     """An error to report as one line, with exit status ``code``."""
 
@@ -53,7 +61,15 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _process_env(argv: Sequence[str]) -> None:
+    """:data:`PROCESS_ENV` of the sub-command named first in ``argv``."""
+    name = next((a for a in argv if not a.startswith("-")), None)
+    for key, value in PROCESS_ENV.get(name or "", {}).items():
+        os.environ.setdefault(key, value)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    _process_env(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

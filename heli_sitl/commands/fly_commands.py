@@ -48,11 +48,15 @@ def add_parser(sub, name: str) -> None:
         "--max-time", type=float, metavar="S", help="simulated-time limit (default: expectations x1.5)"
     )
     p.add_argument("--no-baseline", action="store_true", help="do not compare with the committed baseline")
-    p.add_argument(
-        "--no-pin",
-        action="store_true",
-        help="let the SITL and the autopilot run on any CPU (default: both share one)",
-    )
+    pin = p.add_mutually_exclusive_group()
+    pin.add_argument(
+        "--pin", dest="pin", action="store_const", const=True,
+        help="the SITL and the autopilot share one CPU (default: when the machine is busy)",
+    )  # fmt: skip
+    pin.add_argument(
+        "--no-pin", dest="pin", action="store_const", const=False,
+        help="let the SITL and the autopilot run on any CPU (default: when the machine is quiet)",
+    )  # fmt: skip
     p.add_argument(
         "--tcp",
         action="store_true",
@@ -70,6 +74,7 @@ class FlightResult:
     statustext: list[str] = field(default_factory=list)
     wall_s: float = 0.0
     sim_s: float = 0.0
+    cpu: int | None = None  # the CPU both processes were pinned to (None: any)
 
 
 def beside(plan: Path, suffix: str) -> Path:
@@ -205,6 +210,28 @@ def shared_cpu() -> int | None:
         return None
 
 
+def pin_by_load(n_cpu: int, load: float) -> bool:
+    """Whether both lockstep processes should share one CPU, given the CPUs they may use and the
+    one-minute load average: yes on one CPU, or when fewer than one CPU is left idle."""
+    return n_cpu < 2 or load > n_cpu - 1.0
+
+
+def lockstep_cpu(pin: bool | None) -> int | None:
+    """The CPU to pin both lockstep processes to, or None to let them run on any.
+
+    ``pin`` None chooses by the machine's load (:func:`pin_by_load`): on a quiet machine with two
+    CPUs or more each process runs on its own CPU and the autopilot's work after its answer (flight
+    log, ground stations) overlaps the SITL's step; on a busy one the hand-off between two CPUs waits
+    for CPUs that other work holds, and one shared CPU is faster (docs/autopilot.md, "Loop speed").
+    """
+    if pin is None:
+        try:
+            pin = pin_by_load(len(os.sched_getaffinity(0)), os.getloadavg()[0])
+        except (AttributeError, OSError):
+            return None
+    return shared_cpu() if pin else None
+
+
 def _stop(proc: subprocess.Popen | None) -> None:
     if proc is None or proc.poll() is not None:
         return
@@ -239,12 +266,13 @@ def fly(
     speed: str,
     log_dir: Path,
     max_sim_s: float,
-    pin: bool = True,
+    pin: bool | None = None,
     tcp: bool = False,
 ) -> FlightResult:
     """Fly ``plan``: both processes started and stopped here; the flight log lands in ``log_dir``.
 
-    With ``pin`` the SITL and the autopilot share one CPU (the lockstep hand-off is fastest there).
+    With ``pin`` the SITL and the autopilot share one CPU, without it they run on any; None chooses
+    by the machine's load (:func:`lockstep_cpu`).
     The two talk over a Unix-domain socket in a private temporary directory, or with ``tcp`` over
     TCP loopback as an external autopilot would (docs/sim.md, "Transport").
     """
@@ -278,7 +306,7 @@ def fly(
     sitl = ap = None
     res = FlightResult(ok=False, log_dir=log_dir)
     try:
-        cpu = shared_cpu() if pin else None
+        cpu = res.cpu = lockstep_cpu(pin)
         sitl = _start(sitl_cmd, log_dir / "sitl.out", cpu)
         port = _sitl_port(log_dir / "sitl.out", sitl)
         ap_cmd = [
@@ -377,9 +405,7 @@ def run(args) -> int:
         log_dir = Path(tmp.name)
     try:
         try:
-            res = fly(
-                plan, scenario, args.seed, args.speed, log_dir, max_sim, pin=not args.no_pin, tcp=args.tcp
-            )
+            res = fly(plan, scenario, args.seed, args.speed, log_dir, max_sim, pin=args.pin, tcp=args.tcp)
         except MissionError as exc:
             raise CliError(str(exc)) from exc
         data = events = None
@@ -396,6 +422,10 @@ def run(args) -> int:
                 res.ok, res.reason = False, f"crash: {crash}" + (f"; {res.reason}" if res.reason else "")
         metrics["realtime_factor"] = res.sim_s / res.wall_s if res.wall_s > 0 else math.nan
         metrics["sitl"] = _sitl_summary(log_dir / "sitl.out")
+        metrics["sitl"]["pinned_cpu"] = res.cpu
+        ap_cpu = re.search(r"([0-9.]+) us CPU per frame", _text(log_dir / "autopilot.out"))
+        if ap_cpu:
+            metrics["sitl"]["autopilot_cpu_us_per_frame"] = float(ap_cpu.group(1))
         if not res.ok:
             _report(metrics, args.json, [])
             raise CliError(f"flight failed: {res.reason}")
@@ -414,6 +444,13 @@ def run(args) -> int:
     finally:
         if tmp is not None:
             tmp.cleanup()
+
+
+def _text(path: Path) -> str:
+    try:
+        return path.read_text()
+    except OSError:
+        return ""
 
 
 def _sitl_summary(path: Path) -> dict:
@@ -449,5 +486,11 @@ def _report(metrics: dict, as_json: bool, fails: list[str]) -> None:
         steps, resends, stale = sitl.get("lockstep_steps"), sitl.get("resends"), sitl.get("stale_answers")
         rtf = sitl.get("rtf")
         print(f"  lockstep: {steps} steps, {resends} re-sends, {stale} stale answers, SITL {rtf}x")
+        cpu = sitl.get("pinned_cpu")
+        where = f"both on CPU {cpu}" if cpu is not None else "on any CPU"
+        print(
+            f"  CPU per frame: SITL {sitl.get('cpu_us_per_step')} us, autopilot "
+            f"{sitl.get('autopilot_cpu_us_per_frame')} us ({where})"
+        )
     for f in fails:
         print(f"  FAIL {f}")

@@ -48,7 +48,7 @@ def loop_speed() -> None:
     from heli_sitl.commands.fly_commands import _sitl_summary, fly
 
     print("1. loop speed (hover mission in turbulence, --speed max, GCS link, flight log and truth on)")
-    for pin, tcp in ((True, False), (False, False), (True, True)):
+    for pin, tcp in ((False, False), (True, False), (False, True), (True, True)):
         with tempfile.TemporaryDirectory() as tmp:
             plan = MISSIONS / "hover.plan"
             t0 = time.perf_counter()

@@ -290,8 +290,10 @@ def test_speed_factor_paces_simulated_time():
         p.kill()
     assert frames[-1][1].time_usec - frames[0][1].time_usec == 999 * PERIOD
     assert wall >= 4.0 / 20 - 0.02, wall  # the pacing may catch up at most 20 ms it fell behind
-    # the same allowance bounds the factor measured over this short run: 4 s in at least 0.18 s
-    assert 0 < s["rtf"] <= 4.0 / (4.0 / 20 - 0.02), (s, wall)
+    # the same allowance bounds the factor the SITL measured over its lockstep steps (the first of
+    # them paced before its lockstep clock starts: one period less)
+    t_lock = s["lockstep_steps"] * PERIOD * 1e-6
+    assert 0 < s["rtf"] <= t_lock / ((t_lock - PERIOD * 1e-6) / 20 - 0.02), (s, wall)
 
 
 def test_cli_errors_are_one_line(tmp_path):

@@ -218,22 +218,27 @@ TLOG_TIME_MS = ("ATTITUDE", "LOCAL_POSITION_NED")
 
 def _held_mean(t_cmd: np.ndarray, u_cmd: np.ndarray, t: np.ndarray) -> np.ndarray:
     """Mean over each row period [t_k, t_k+1) of commands held from each time stamp to the next
-    (zero before the first); the last row holds its command."""
+    (zero before the first); the last row's period is as long as the one before it (a single row
+    holds its command), so a row's mean does not depend on whether a later row was recorded."""
     n = len(t)
     U = np.zeros((n, u_cmd.shape[1]))
-    if len(t_cmd) == 0:
+    if len(t_cmd) == 0 or n == 0:
         return U
+    if n == 1:
+        j = int(np.searchsorted(t_cmd, t[0], side="right")) - 1
+        U[0] = u_cmd[j] if j >= 0 else 0.0
+        return U
+    te = np.append(t, t[-1] + (t[-1] - t[-2]))
     # integral of the held signal from the first command to each row time
     steps = np.diff(t_cmd)[:, None] * u_cmd[:-1]
     cum = np.vstack([np.zeros((1, u_cmd.shape[1])), np.cumsum(steps, axis=0)])
-    j = np.searchsorted(t_cmd, t, side="right") - 1
+    j = np.searchsorted(t_cmd, te, side="right") - 1
     before = j < 0
     jj = np.maximum(j, 0)
-    integ = cum[jj] + u_cmd[jj] * (t - t_cmd[jj])[:, None]
+    integ = cum[jj] + u_cmd[jj] * (te - t_cmd[jj])[:, None]
     integ[before] = 0.0
-    dt = np.diff(t)[:, None]
-    U[:-1] = np.diff(integ, axis=0) / np.where(dt > 0, dt, 1.0)
-    U[-1] = 0.0 if before[-1] else u_cmd[jj[-1]]
+    dt = np.diff(te)[:, None]
+    U[:] = np.diff(integ, axis=0) / np.where(dt > 0, dt, 1.0)
     return U
 
 

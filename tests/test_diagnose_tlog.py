@@ -120,6 +120,8 @@ def test_estimator_log_is_aligned_with_the_truth_and_invents_nothing(logs):
     for name, tol in (("phi", 0.01), ("theta", 0.01), ("u", 0.1), ("v", 0.1), ("w", 0.1), ("p", 0.02)):
         rms = float(np.sqrt(np.mean((est.column(name)[ie] - tru.column(name)[it]) ** 2)))
         assert rms < tol, (name, rms)
-    assert np.array_equal(est.inputs[ie], tru.inputs[it])
+    # the same commands averaged over the same row periods (to rounding: a row period at the end of
+    # one log is extrapolated from the row before it)
+    np.testing.assert_allclose(est.inputs[ie], tru.inputs[it], rtol=0, atol=1e-9)
     names = [e["name"] for e in diagnose(est, load_vehicle()).as_json()["effects"]]
     assert set(names) <= {"actuator_delay"}, names

@@ -99,3 +99,19 @@ def test_extra_columns_ignored_and_accel_optional(tmp_path):
     rec = read_csv(path)
     assert rec.accel is None
     assert np.all(rec.extra["battery_v"] == 1.5)
+
+
+def test_averaged_commands_are_the_mean_over_each_row_period_the_last_row_too():
+    # 250 Hz commands, 50 Hz rows aligned with them: a row's mean is that of its five commands,
+    # whether or not a later row was recorded (a log that ends earlier gives its last row the same)
+    rng = np.random.default_rng(3)
+    t_cmd = np.arange(250) * 0.004
+    u_cmd = rng.normal(0.0, 0.1, (250, 4))
+    want = u_cmd.reshape(50, 5, 4).mean(axis=1)
+    rows = np.arange(45) * 0.02
+    for n in (45, 30, 2):
+        got = recording._held_mean(t_cmd, u_cmd, rows[:n])
+        np.testing.assert_allclose(got, want[:n], rtol=0, atol=1e-12)
+    # before the first command the held signal is zero; a single row holds the command in force
+    np.testing.assert_allclose(recording._held_mean(t_cmd + 0.1, u_cmd, rows[:3]), 0.0)
+    np.testing.assert_allclose(recording._held_mean(t_cmd, u_cmd, rows[7:8]), u_cmd[35:36])

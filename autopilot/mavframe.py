@@ -2,9 +2,9 @@
 
 :class:`Framer` packs one message type from its field values (in the order of pymavlink's
 ``<name>_encode``) into the bytes ``<name>_encode(...).pack(mav)`` gives on an unsigned link: the
-payload in wire order, its trailing zero bytes stripped, the header with ``mav``'s sequence number
-and ids (the sequence number is read, not advanced, as ``pack`` does), the X.25 checksum with the
-message's CRC extra. Signed links keep pymavlink's packing (the signature needs its state).
+payload in wire order, framed by ``heli_sitl.sim.mavlink_io.frame_v2`` with ``mav``'s sequence
+number and ids (the sequence number is read, not advanced, as ``pack`` does). Signed links keep
+pymavlink's packing (the signature needs its state).
 """
 
 from __future__ import annotations
@@ -18,10 +18,8 @@ os.environ["MAVLINK20"] = "1"
 os.environ.setdefault("MAVLINK_DIALECT", "common")
 
 from pymavlink.dialects.v20 import common as mavlink
-from pymavlink.dialects.v20.common import mcrf4xx
 
-_HDR = struct.Struct("<BBBBBBBHB")
-_CRC = struct.Struct("<H")
+from heli_sitl.sim.mavlink_io import frame_v2
 
 
 class Framer:
@@ -30,7 +28,7 @@ class Framer:
     def __init__(self, cls: type[mavlink.MAVLink_message]) -> None:
         self.cls = cls
         self.msg_id: int = cls.id
-        self._crc_extra = bytes((cls.crc_extra,))
+        self._crc_extra: int = cls.crc_extra
         self._payload = struct.Struct(cls.unpacker.format)
         names = list(cls.fieldnames)
         # the extension fields' defaults, as the constructor supplies them when they are left out
@@ -63,13 +61,7 @@ class Framer:
                 else:
                     args.append(fields[i])
             payload = self._payload.pack(*args)
-        body = payload.rstrip(b"\x00") or payload[:1]
-        mid = self.msg_id
-        head = _HDR.pack(
-            0xFD, len(body), 0, 0, mav.seq, mav.srcSystem, mav.srcComponent, mid & 0xFFFF, mid >> 16
-        )
-        frame = head + body
-        return frame + _CRC.pack(mcrf4xx(frame[1:] + self._crc_extra))
+        return frame_v2(mav.seq, mav.srcSystem, mav.srcComponent, self.msg_id, self._crc_extra, payload)
 
     def message(self, *fields: Any) -> mavlink.MAVLink_message:
         """The pymavlink message with ``fields`` (for a signed link)."""

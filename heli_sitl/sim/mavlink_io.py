@@ -73,18 +73,22 @@ def kernel_timeout(sock: socket.socket, seconds: float) -> None:
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDTIMEO, tv)
 
 
-def pack_frame(mav: mavlink.MAVLink, msg_id: int, crc_extra: int, payload: bytes) -> bytes:
-    """One unsigned MAVLink 2 frame (trailing zero bytes of the payload stripped, as pymavlink does).
-
-    Uses and advances ``mav.seq``.
-    """
+def frame_v2(seq: int, sysid: int, compid: int, msg_id: int, crc_extra: int, payload: bytes) -> bytes:
+    """One unsigned MAVLink 2 frame of ``payload`` (its trailing zero bytes stripped, one kept, as
+    pymavlink does): header, payload, X.25 checksum with the message's CRC extra."""
     n = len(payload)
     while n > 1 and payload[n - 1] == 0:
         n -= 1
-    head = _HDR.pack(0xFD, n, 0, 0, mav.seq, mav.srcSystem, mav.srcComponent, msg_id & 0xFFFF, msg_id >> 16)
+    head = _HDR.pack(0xFD, n, 0, 0, seq, sysid, compid, msg_id & 0xFFFF, msg_id >> 16)
     body = head + payload[:n]
-    mav.seq = (mav.seq + 1) & 0xFF
     return body + _CRC.pack(_crc16(body[1:] + bytes([crc_extra])))
+
+
+def pack_frame(mav: mavlink.MAVLink, msg_id: int, crc_extra: int, payload: bytes) -> bytes:
+    """:func:`frame_v2` with ``mav``'s sequence number and ids; advances ``mav.seq``."""
+    buf = frame_v2(mav.seq, mav.srcSystem, mav.srcComponent, msg_id, crc_extra, payload)
+    mav.seq = (mav.seq + 1) & 0xFF
+    return buf
 
 
 def pack(mav: mavlink.MAVLink, msg: mavlink.MAVLink_message) -> bytes:

@@ -100,19 +100,23 @@ def gravity_body(g: float, phi: float, theta: float) -> tuple[float, float, floa
     )
 
 
-def euler_to_quat(phi: float, theta: float, psi: float) -> np.ndarray:
-    """Quaternion (w, x, y, z), body to NED, from 3-2-1 Euler angles."""
+@kernel
+def euler_to_wxyz(phi: float, theta: float, psi: float) -> tuple[float, float, float, float]:
+    """Quaternion components (w, x, y, z), body to NED, from 3-2-1 Euler angles."""
     cr, sr = math.cos(phi / 2), math.sin(phi / 2)
     cp, sp = math.cos(theta / 2), math.sin(theta / 2)
     cy, sy = math.cos(psi / 2), math.sin(psi / 2)
-    return np.array(
-        [
-            cr * cp * cy + sr * sp * sy,
-            sr * cp * cy - cr * sp * sy,
-            cr * sp * cy + sr * cp * sy,
-            cr * cp * sy - sr * sp * cy,
-        ]
+    return (
+        cr * cp * cy + sr * sp * sy,
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
     )
+
+
+def euler_to_quat(phi: float, theta: float, psi: float) -> np.ndarray:
+    """Quaternion (w, x, y, z), body to NED, from 3-2-1 Euler angles (:func:`euler_to_wxyz`)."""
+    return np.array(euler_to_wxyz(phi, theta, psi))
 
 
 def quat_to_euler(q: np.ndarray) -> tuple[float, float, float]:
@@ -157,15 +161,28 @@ def earth_radii(lat_rad: float) -> tuple[float, float]:
     return WGS84_A * (1.0 - WGS84_E2) / d**1.5, WGS84_A / math.sqrt(d)
 
 
+def home_frame(lat0_deg: float, lon0_deg: float, alt0_m: float) -> np.ndarray:
+    """The flat-earth frame at a home, as :func:`ned_to_geodetic_at` takes it: (lat0 [deg], lon0 [deg],
+    alt0 [m], R_N + alt0 [m], (R_E + alt0) cos(lat0) [m]), the metres per radian of latitude and of
+    longitude there."""
+    lat0 = math.radians(lat0_deg)
+    R_N, R_E = earth_radii(lat0)
+    return np.array([lat0_deg, lon0_deg, alt0_m, R_N + alt0_m, (R_E + alt0_m) * math.cos(lat0)])
+
+
+@kernel
+def ned_to_geodetic_at(x_n: float, y_n: float, z_n: float, home: np.ndarray) -> tuple[float, float, float]:
+    """Flat-earth NED [m] in the frame ``home`` (:func:`home_frame`) to (lat [deg], lon [deg], alt [m])."""
+    lat = home[0] + (x_n / home[3]) * (180.0 / math.pi)
+    lon = home[1] + (y_n / home[4]) * (180.0 / math.pi)
+    return lat, lon, home[2] - z_n
+
+
 def ned_to_geodetic(
     x_n: float, y_n: float, z_n: float, lat0_deg: float, lon0_deg: float, alt0_m: float
 ) -> tuple[float, float, float]:
     """Flat-earth NED [m] around a home (lat0, lon0 [deg], alt0 [m]) to (lat [deg], lon [deg], alt [m])."""
-    lat0 = math.radians(lat0_deg)
-    R_N, R_E = earth_radii(lat0)
-    lat = lat0_deg + math.degrees(x_n / (R_N + alt0_m))
-    lon = lon0_deg + math.degrees(y_n / ((R_E + alt0_m) * math.cos(lat0)))
-    return lat, lon, alt0_m - z_n
+    return ned_to_geodetic_at(x_n, y_n, z_n, home_frame(lat0_deg, lon0_deg, alt0_m))
 
 
 def geodetic_to_ned(

@@ -23,7 +23,7 @@ import numpy as np
 from heli_sitl.effects import layout as LB
 from heli_sitl.model import state as S
 from heli_sitl.model._jit import kernel
-from heli_sitl.model.frames import earth_radii
+from heli_sitl.model.frames import home_frame, ned_to_body, ned_to_geodetic_at
 from heli_sitl.sim.environment import ISA_EXP, ISA_LAPSE, ISA_P0, ISA_T0, isa, isa_altitude
 from heli_sitl.sim.mavlink_io import MSG_HIL_SENSOR, mavlink
 from heli_sitl.sim.wire import hil_sensor_frame
@@ -258,22 +258,8 @@ def sensor_frame(
     out = values[0:6]
     imu_sample(acc, gyr, row, imu_bias, imu_c, out)
     if do_mag:
-        s_phi, c_phi = math.sin(x[S.PHI]), math.cos(x[S.PHI])
-        s_th, c_th = math.sin(x[S.THETA]), math.cos(x[S.THETA])
-        s_psi, c_psi = math.sin(x[S.PSI]), math.cos(x[S.PSI])
-        fn, fe, fd = mag_c[0], mag_c[1], mag_c[2]
-        # R_n_b^T f (R_n_b of Eq 2, body to NED)
-        m0 = c_th * c_psi * fn + c_th * s_psi * fe + -s_th * fd
-        m1 = (
-            (s_phi * s_th * c_psi - c_phi * s_psi) * fn
-            + (s_phi * s_th * s_psi + c_phi * c_psi) * fe
-            + s_phi * c_th * fd
-        )
-        m2 = (
-            (c_phi * s_th * c_psi + s_phi * s_psi) * fn
-            + (c_phi * s_th * s_psi - s_phi * c_psi) * fe
-            + c_phi * c_th * fd
-        )
+        # the earth field in body axes, R_n_b^T f (R_n_b of Eq 2, body to NED)
+        m0, m1, m2 = ned_to_body(mag_c[0], mag_c[1], mag_c[2], x[S.PHI], x[S.THETA], x[S.PSI])
         values[6] = m0 + mag_c[3]
         values[7] = m1 + mag_c[4]
         values[8] = m2 + mag_c[5]
@@ -368,9 +354,7 @@ def gps_sample(
         wander[i] = gps_c[0] * wander[i] + gps_c[1] * gps_c[2 + i] * stream[k + i]
         pos[i] = hist[row, i] + gps_c[11 + i] + wander[i] + gps_c[5 + i] * stream[k + 3 + i]
         out[4 + i] = hist[row, 3 + i] + gps_c[8 + i] * stream[k + 6 + i]
-    out[1] = geo[0] + (pos[0] / geo[3]) * (180.0 / math.pi)
-    out[2] = geo[1] + (pos[1] / geo[4]) * (180.0 / math.pi)
-    out[3] = geo[2] - pos[2]
+    out[1], out[2], out[3] = ned_to_geodetic_at(pos[0], pos[1], pos[2], geo)
 
 
 def _gm(tau: float, sigma: float, dt: float) -> tuple[float, float]:
@@ -473,9 +457,7 @@ class Sensors:
                 self.gps_offset,
             ]
         )
-        lat0 = math.radians(home[0])
-        R_N, R_E = earth_radii(lat0)
-        self.geo = np.array([home[0], home[1], home[2], R_N + home[2], (R_E + home[2]) * math.cos(lat0)])
+        self.geo = home_frame(*home)
         self._gps_out = np.zeros(7)
         # the IMU, magnetometer and barometer numbers and the delay line in one array (fewer
         # arguments to pass the compiled frame), the attributes views of it (offsets S_*)

@@ -21,7 +21,7 @@ import numpy as np
 
 from heli_sitl.effects import EffectSet
 from heli_sitl.model import state as S
-from heli_sitl.model.frames import earth_radii, euler_to_quat, geodetic_to_ned, ned_to_geodetic
+from heli_sitl.model.frames import euler_to_quat, geodetic_to_ned, home_frame, ned_to_geodetic
 from heli_sitl.model.params import Vehicle
 from heli_sitl.recording import from_model, write_csv
 from heli_sitl.sim import mavlink_io as mio
@@ -142,12 +142,7 @@ class SitlServer:
         self._out = np.zeros(128, dtype=np.uint8)  # the HIL_SENSOR frame being built
         self._f32 = np.zeros(1, dtype=np.float32)  # scratch of the float32 packing
         self._io = np.zeros(4, dtype=np.int64)  # wire.actuator_in's results
-        lat0 = math.radians(scenario.home[0])
-        R_N, R_E = earth_radii(lat0)
-        alt0 = scenario.home[2]
-        self._geo = np.array(
-            [scenario.home[0], scenario.home[1], alt0, R_N + alt0, (R_E + alt0) * math.cos(lat0)]
-        )
+        self._geo = home_frame(*scenario.home)
         self._extra: list[bytes] = []  # event messages for the next frame
         self._frame_bufs: list[bytes] = []
         # lockstep real-time factor: simulated and wall time spent in lockstep

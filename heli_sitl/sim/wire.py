@@ -22,6 +22,7 @@ import numpy as np
 
 from heli_sitl.model import state as S
 from heli_sitl.model._jit import kernel
+from heli_sitl.model.frames import euler_to_wxyz, ned_to_geodetic_at
 
 HEADER_LEN = 10  # magic .. msgid
 FRAME_OVERHEAD = 12  # header and checksum
@@ -171,28 +172,23 @@ def hil_state_quaternion_frame(
     """HIL_STATE_QUATERNION of the true state at ``buf[off:]``; returns the frame length.
 
     Attitude: the quaternion (w, x, y, z), body to NED, of the 3-2-1 Euler angles
-    (``frames.euler_to_quat``); body rates [rad/s]; position: flat-earth NED around the home to
-    geodetic (``frames.ned_to_geodetic``; ``geo`` = (lat0 [deg], lon0 [deg], alt0 [m],
-    R_N + alt0, (R_E + alt0) cos(lat0) [m])) in 1e-7 deg and mm; NED velocity ``v_ned`` [cm/s];
+    (``frames.euler_to_wxyz``); body rates [rad/s]; position: flat-earth NED around the home to
+    geodetic (``frames.ned_to_geodetic_at``; ``geo`` = ``frames.home_frame`` of the home) in 1e-7 deg
+    and mm; NED velocity ``v_ned`` [cm/s];
     airspeed |v_ned - wind| (``e[WIND_N:WIND_D+1]``) [cm/s] as both indicated and true; specific
     force ``acc`` (body axes) [milli-g].
     """
-    phi, theta, psi = x[S.PHI], x[S.THETA], x[S.PSI]
-    cr, sr = math.cos(phi / 2), math.sin(phi / 2)
-    cp, sp = math.cos(theta / 2), math.sin(theta / 2)
-    cy, sy = math.cos(psi / 2), math.sin(psi / 2)
+    qw, qx, qy, qz = euler_to_wxyz(x[S.PHI], x[S.THETA], x[S.PSI])
     p = off + HEADER_LEN
     put_uint(buf, p, time_usec, 8)
-    put_f32(buf, p + 8, cr * cp * cy + sr * sp * sy, scratch)
-    put_f32(buf, p + 12, sr * cp * cy - cr * sp * sy, scratch)
-    put_f32(buf, p + 16, cr * sp * cy + sr * cp * sy, scratch)
-    put_f32(buf, p + 20, cr * cp * sy - sr * sp * cy, scratch)
+    put_f32(buf, p + 8, qw, scratch)
+    put_f32(buf, p + 12, qx, scratch)
+    put_f32(buf, p + 16, qy, scratch)
+    put_f32(buf, p + 20, qz, scratch)
     put_f32(buf, p + 24, x[S.P], scratch)
     put_f32(buf, p + 28, x[S.Q], scratch)
     put_f32(buf, p + 32, x[S.R], scratch)
-    lat = geo[0] + (x[S.X_N] / geo[3]) * (180.0 / math.pi)
-    lon = geo[1] + (x[S.Y_N] / geo[4]) * (180.0 / math.pi)
-    alt = geo[2] - x[S.Z_N]
+    lat, lon, alt = ned_to_geodetic_at(x[S.X_N], x[S.Y_N], x[S.Z_N], geo)
     put_uint(buf, p + 36, clamp_round(lat * 1e7, I32_MIN, I32_MAX), 4)
     put_uint(buf, p + 40, clamp_round(lon * 1e7, I32_MIN, I32_MAX), 4)
     put_uint(buf, p + 44, clamp_round(alt * 1000.0, I32_MIN, I32_MAX), 4)

@@ -8,10 +8,10 @@ from __future__ import annotations
 
 import os
 
-# BLAS single-threaded, set before numpy loads it: the matrices here are small, and worker threads
-# would spin on the CPU the SITL needs (see heli_sitl.cli.PROCESS_ENV); a value the user set wins
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-os.environ.setdefault("OMP_NUM_THREADS", "1")
+from heli_sitl.sim.process_env import LOCKSTEP_ENV
+
+# before numpy is imported: BLAS single-threaded (heli_sitl.sim.process_env); the user's values win
+os.environ.update({k: v for k, v in LOCKSTEP_ENV.items() if k not in os.environ})
 
 import argparse
 import signal

@@ -27,12 +27,8 @@ COMMANDS: dict[str, str] = {
 }
 
 
-# Environment defaults of the commands whose process runs in lockstep with another: BLAS single-
-# threaded. Their matrices are small (the Dryden filters' discretization), and BLAS worker threads
-# that wake for them then spin on the CPU the other process needs (the hover mission at --speed max,
-# the two processes on two CPUs: 27.9x with the threads, 31.0x without, four runs each). Set before
-# numpy is first imported; a value the user set wins.
-PROCESS_ENV: dict[str, dict[str, str]] = {"sim": {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}}
+# the sub-commands whose process runs in lockstep with another (heli_sitl.sim.process_env)
+LOCKSTEP_COMMANDS = frozenset({"sim"})
 
 
 class CliError(Exception):
@@ -62,10 +58,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _process_env(argv: Sequence[str]) -> None:
-    """:data:`PROCESS_ENV` of the sub-command named first in ``argv``."""
+    """The lockstep environment for a sub-command in :data:`LOCKSTEP_COMMANDS` (named first in
+    ``argv``), before the sub-command modules import numpy."""
     name = next((a for a in argv if not a.startswith("-")), None)
-    for key, value in PROCESS_ENV.get(name or "", {}).items():
-        os.environ.setdefault(key, value)
+    if name in LOCKSTEP_COMMANDS:
+        from heli_sitl.sim.process_env import lockstep_process
+
+        lockstep_process()
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -30,6 +30,7 @@ from pathlib import Path
 from pymavlink.dialects.v20 import common as mavlink
 
 from heli_sitl.cli import CliError
+from heli_sitl.sim.launch import LISTENING
 
 WALL_TIMEOUT_S = 600.0
 
@@ -248,7 +249,7 @@ def _sitl_port(out: Path, proc: subprocess.Popen, timeout: float = 60.0) -> int:
     end = time.monotonic() + timeout
     while time.monotonic() < end:
         text = out.read_text() if out.exists() else ""
-        m = re.search(r"listening on (?:[\d.]+:(\d+)|unix:)", text)
+        m = re.search(LISTENING, text)
         if m:
             return int(m.group(1) or 0)
         if proc.poll() is not None:

@@ -11,6 +11,9 @@ import threading
 import time
 from typing import Any
 
+# the SITL's console line once it listens: the TCP port (group 1), or none on a Unix-domain socket
+LISTENING = r"listening on (?:[\d.]+:(\d+)|unix:)"
+
 
 class SimProcess:
     """A ``heli-sitl sim`` process on a free port: ``.port`` once it listens, ``.stop()`` -> summary.
@@ -27,8 +30,7 @@ class SimProcess:
         self._cond = threading.Condition()
         self._reader = threading.Thread(target=self._read, daemon=True)
         self._reader.start()
-        listening = r"listening on (?:[\d.]+:(\d+)|unix:)"
-        m = re.search(listening, self.wait_for(listening, timeout))
+        m = re.search(LISTENING, self.wait_for(LISTENING, timeout))
         assert m is not None
         self.port = int(m.group(1) or 0)
 

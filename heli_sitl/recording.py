@@ -37,7 +37,14 @@ class RecordingError(ValueError):
 
 @dataclass
 class Recording:
-    """A flight recording: time (n,), inputs (n, 4), states (n, 14), accelerometer (n, 3) or None."""
+    """A flight recording: time (n,), inputs (n, 4), states (n, 14), accelerometer (n, 3) or None.
+
+    A NaN means "not recorded": a channel that a log does not hold, or does not hold over some span,
+    is NaN there (never a bad value; readers refuse bad values). ``segments`` are the half-open row
+    ranges ``(i0, i1)`` of contiguous data: a gap in a log splits it into segments, and nothing that
+    differentiates or filters along time may reach across a segment's end. ``meta`` holds what the
+    source says of itself (format, vehicle type, ...).
+    """
 
     time: np.ndarray
     inputs: np.ndarray
@@ -45,6 +52,12 @@ class Recording:
     accel: np.ndarray | None = None
     extra: dict[str, np.ndarray] = field(default_factory=dict)
     source: str = ""
+    segments: list[tuple[int, int]] = field(default_factory=list)
+    meta: dict[str, object] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if not self.segments:
+            self.segments = [(0, int(self.time.shape[0]))]
 
     def __len__(self) -> int:
         return int(self.time.shape[0])

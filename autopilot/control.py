@@ -56,12 +56,14 @@ N_GAINS = G_OBS + 12
 # flight: all integrators run; 1 lifting off: only the vertical one; 0 on the ground: all held)
 # ... the reference's horizontal acceleration a_n, a_e (feed-forward) [m/s^2], and the track direction
 # (unit n, e) with the weight of the along-track position error (1: full; below 1 while cruising, so the
-# speed follows the velocity loop and not the slow wander of the position fix)
+# speed follows the velocity loop and not the slow wander of the position fix); the yaw-rate feed-forward
+# [rad/s] added to the heading loop's rate; and the attitude setpoint (SP_ATT 1: roll phi, pitch theta
+# [rad] and the collective delta_col given, the position and velocity loops bypassed)
 (
     SP_PN, SP_PE, SP_PD, SP_VN, SP_VE, SP_VD, SP_PSI, SP_POS_XY, SP_POS_Z, SP_INTEGRATE, SP_AN, SP_AE,
-    SP_UN, SP_UE, SP_ALONG,
-) = range(15)  # fmt: skip
-N_SP = 15
+    SP_UN, SP_UE, SP_ALONG, SP_YAWRATE, SP_ATT, SP_PHI, SP_THETA, SP_COL,
+) = range(20)  # fmt: skip
+N_SP = 20
 
 # --- estimate vector ----------------------------------------------------------------------------------
 EST_PN, EST_PE, EST_PD, EST_VN, EST_VE, EST_VD, EST_PHI, EST_THETA, EST_PSI, EST_P, EST_Q, EST_R = range(12)
@@ -72,6 +74,7 @@ N_EST = 12
 I_VN, I_VE, I_W, I_PHI, I_THETA, I_AS, I_BS = range(7)
 N_I = 7
 # diagnostics written by the controller: v_sp (3), phi_sp, theta_sp, r_sp, p_sp, q_sp
+DIAG_VN_SP, DIAG_VE_SP, DIAG_VD_SP, DIAG_PHI_SP, DIAG_THETA_SP, DIAG_R_SP, DIAG_P_SP, DIAG_Q_SP = range(8)
 N_DIAG = 8
 
 # --- trim table: over forward speed u (rows) and side speed v, and climb rate --------------------------
@@ -161,13 +164,16 @@ def cascade(
     a_rgt = -spsi * an + cpsi * ae
     theta_sp = ff[1] - a_fwd / g
     phi_sp = ff[0] + a_rgt / g
+    attitude = sp[SP_ATT] > 0.5
+    if attitude:  # the attitude and collective given (offboard attitude): no velocity integration
+        phi_sp, theta_sp = sp[SP_PHI], sp[SP_THETA]
     tmax = G[G_TILT_MAX]
     tilt = math.hypot(theta_sp, phi_sp)
     saturated = tilt > tmax
     if saturated:
         theta_sp *= tmax / tilt
         phi_sp *= tmax / tilt
-    if integ and not saturated:
+    if integ and not saturated and not attitude:
         lim = G[G_V_I_MAX]
         ist[I_VN] = _clip(ist[I_VN] + G[G_V_I] * en * dt, -lim, lim)
         ist[I_VE] = _clip(ist[I_VE] + G[G_V_I] * ee * dt, -lim, lim)
@@ -177,15 +183,17 @@ def cascade(
     c_tilt = max(math.cos(est[EST_PHI]) * math.cos(est[EST_THETA]), 0.5)
     col0 = G[G_COL0]
     col = col0 + (col_trim - col0) / c_tilt + G[G_W_P] * ew + ist[I_W]
+    if attitude:
+        col = sp[SP_COL]
     col_sat = col > 1.0 or col < -1.0
-    if integ_z and not col_sat:
+    if integ_z and not col_sat and not attitude:
         lim = G[G_W_I_MAX]
         ist[I_W] = _clip(ist[I_W] + G[G_W_I] * ew * dt, -lim, lim)
     u[2] = _clip(col, -1.0, 1.0)
     # --- heading -> yaw rate
     e_psi = sp[SP_PSI] - psi
     e_psi = (e_psi + math.pi) % (2.0 * math.pi) - math.pi
-    r_sp = _clip(G[G_YAW_P] * e_psi, -G[G_YAWRATE_MAX], G[G_YAWRATE_MAX])
+    r_sp = _clip(G[G_YAW_P] * e_psi + sp[SP_YAWRATE], -G[G_YAWRATE_MAX], G[G_YAWRATE_MAX])
     # --- attitude -> body rates (inverse of the Euler kinematics, Eq 3, with psi_dot = r_sp)
     phi, theta = est[EST_PHI], est[EST_THETA]
     e_phi = phi_sp - phi

@@ -33,8 +33,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from autopilot import estimator as E
+from heli_sitl.compiled import kernel
 from heli_sitl.model import state as S
-from heli_sitl.model._jit import kernel
 from heli_sitl.model.linearize import linearize
 from heli_sitl.model.params import Vehicle
 from heli_sitl.model.trim import trim

@@ -41,7 +41,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from heli_sitl.model._jit import kernel
+from heli_sitl.compiled import kernel
 
 N_X = 20
 N_E = 19

@@ -19,6 +19,7 @@ from __future__ import annotations
 import numpy as np
 from numba import prange
 
+from heli_sitl.compiled import kernel, parallel_kernel
 from heli_sitl.effects import (
     cg_offset,
     dynamic_inflow,
@@ -32,7 +33,6 @@ from heli_sitl.effects import (
 from heli_sitl.effects import layout as Lq
 from heli_sitl.model import params as P
 from heli_sitl.model import state as S
-from heli_sitl.model._jit import kernel, parallel_kernel
 from heli_sitl.model.dynamics import derivatives
 from heli_sitl.model.kinematics import air_velocity
 

@@ -14,9 +14,9 @@ from __future__ import annotations
 
 from typing import Any
 
+from heli_sitl.compiled import kernel
 from heli_sitl.effects import layout as Lq
 from heli_sitl.effects.base import EffectDef, Param, Vectors
-from heli_sitl.model._jit import kernel
 
 
 @kernel

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from heli_sitl.compiled import kernel
 from heli_sitl.model import (
     fins,
     flapping,
@@ -22,7 +23,6 @@ from heli_sitl.model import (
 )
 from heli_sitl.model import params as P
 from heli_sitl.model import state as S
-from heli_sitl.model._jit import kernel
 
 
 @kernel

@@ -6,7 +6,7 @@ The stall test is written without division: a surface is attached when
 
 from __future__ import annotations
 
-from heli_sitl.model._jit import kernel
+from heli_sitl.compiled import kernel
 
 
 @kernel

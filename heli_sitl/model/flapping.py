@@ -6,7 +6,7 @@ positive), both in rad. The time constants follow Eqs 40-41 and 43-44.
 
 from __future__ import annotations
 
-from heli_sitl.model._jit import kernel
+from heli_sitl.compiled import kernel
 
 
 def lock_number_mr(rho: float, c_mr: float, C_la_mr: float, R_mr: float, I_beta_mr: float) -> float:

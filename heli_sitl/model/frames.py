@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from heli_sitl.model._jit import kernel
+from heli_sitl.compiled import kernel
 
 
 @kernel

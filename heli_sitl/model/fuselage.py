@@ -5,7 +5,7 @@ Body frame, SI units. The fuselage moments are neglected, as in the paper.
 
 from __future__ import annotations
 
-from heli_sitl.model._jit import kernel
+from heli_sitl.compiled import kernel
 
 
 @kernel

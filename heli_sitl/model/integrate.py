@@ -13,8 +13,8 @@ from __future__ import annotations
 import numpy as np
 from numba import prange
 
+from heli_sitl.compiled import kernel, parallel_kernel
 from heli_sitl.model import state as S
-from heli_sitl.model._jit import kernel, parallel_kernel
 from heli_sitl.model.dynamics import LANES, REC_ROWS, derivatives, derivatives_lanes
 
 # scratch rows: k1..k4, the intermediate state, the discarded outputs of the inner stages

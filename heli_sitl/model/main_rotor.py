@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 
-from heli_sitl.model._jit import kernel
+from heli_sitl.compiled import kernel
 
 N_LOOPS = 10  # the paper's fixed number of recursion loops
 

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from heli_sitl.model._jit import kernel
+from heli_sitl.compiled import kernel
 from heli_sitl.model.frames import gravity_body
 
 

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 
-from heli_sitl.model._jit import kernel
+from heli_sitl.compiled import kernel
 from heli_sitl.model.main_rotor import recursion
 
 

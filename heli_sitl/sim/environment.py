@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import expm
 
-from heli_sitl.model._jit import kernel
+from heli_sitl.compiled import kernel
 
 # ISA (ICAO Doc 7488) troposphere constants
 ISA_T0 = 288.15  # sea-level temperature [K]

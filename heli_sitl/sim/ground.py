@@ -16,8 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from heli_sitl.compiled import kernel
 from heli_sitl.model import state as S
-from heli_sitl.model._jit import kernel
 
 # layout of the ground parameter vector read by the kernel
 G_K, G_C, G_MU, G_V_SLIP, G_N = range(5)

@@ -20,9 +20,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from heli_sitl.compiled import kernel
 from heli_sitl.effects import layout as LB
 from heli_sitl.model import state as S
-from heli_sitl.model._jit import kernel
 from heli_sitl.model.frames import home_frame, ned_to_body, ned_to_geodetic_at
 from heli_sitl.sim.environment import ISA_EXP, ISA_LAPSE, ISA_P0, ISA_T0, isa, isa_altitude
 from heli_sitl.sim.mavlink_io import MSG_HIL_SENSOR, mavlink

@@ -20,11 +20,11 @@ from typing import Protocol
 
 import numpy as np
 
+from heli_sitl.compiled import kernel
 from heli_sitl.effects import EffectSet
 from heli_sitl.effects.augmented import NZ, aug_derivatives, initial_effect_states
 from heli_sitl.effects.augmented import WORK_LEN as AUG_WORK_LEN
 from heli_sitl.model import state as S
-from heli_sitl.model._jit import kernel
 from heli_sitl.model.frames import body_to_ned
 from heli_sitl.model.params import Vehicle
 from heli_sitl.sim import ground, rotor

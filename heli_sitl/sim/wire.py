@@ -20,8 +20,8 @@ import math
 
 import numpy as np
 
+from heli_sitl.compiled import kernel
 from heli_sitl.model import state as S
-from heli_sitl.model._jit import kernel
 from heli_sitl.model.frames import euler_to_wxyz, ned_to_geodetic_at
 
 HEADER_LEN = 10  # magic .. msgid

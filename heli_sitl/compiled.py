@@ -1,8 +1,9 @@
-"""The one JIT configuration of the model kernels.
+"""The one JIT configuration of the project's compiled kernels (model, effects, SITL, autopilot).
 
 ``kernel`` compiles with numba, caches the machine code beside the source (start-up stays fast
 after the first run) and uses numpy's floating-point error model (no Python division checks; a
-division by zero gives inf or nan, as in numpy).
+division by zero gives inf or nan, as in numpy). ``parallel_kernel`` is the same with numba's
+parallel loops.
 """
 
 from __future__ import annotations

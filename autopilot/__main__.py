@@ -140,6 +140,8 @@ def run(args: argparse.Namespace) -> int:
                         mg = mag
                     baro = m.pressure_alt if upd & BARO_ALT_BIT else None
                     controls = ap.sensor_frame(t_us, accel, gyro, mg, baro)
+                    if gcs is not None:
+                        gcs.sensor = m  # for HIGHRES_IMU
                     link.send_actuators(t_us, controls, ap.armed, int(ap.mode))
                     if truth is not None:  # only logged: converted once the answer is out
                         v = truth
@@ -170,6 +172,8 @@ def run(args: argparse.Namespace) -> int:
                 f"heli-autopilot: GCS link: {gcs.datagrams} datagrams, {gcs.received} messages handled, "
                 f"{gcs.bad} bad, {gcs.rejected} rejected (unsigned or wrongly signed)", flush=True,
             )  # fmt: skip
+            beats = ", ".join(f"{s}/{c} type {k}: {n}" for (s, c, k), n in sorted(gcs.heartbeats.items()))
+            print(f"heli-autopilot: heartbeats received (sysid/compid MAV_TYPE: count): {beats or 'none'}")
         if log is not None:
             log.events(ap)  # what happened after the last row
             log.close()

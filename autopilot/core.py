@@ -1,23 +1,30 @@
 """The autopilot without its links: sensors in, servo commands out, one call per sensor frame.
 
-:class:`Autopilot` owns the estimator, the controller, the flight mode, the vehicle phase (rotor
-run-up, lift-off, flight, touchdown) and the mission executor. Its clock is the ``time_usec`` of the
-sensor frames it is given; it never reads the wall clock. The GCS and SITL links (``gcs.py``,
-``sim_link.py``) call the command methods and :meth:`Autopilot.sensor_frame`; they hold no logic.
+:class:`Autopilot` owns the estimator, the controller, the vehicle phase (PX4's takeoff state machine
+for a helicopter: rotor run-up, lift-off, flight, touchdown), the failsafes and the command entry
+points; each flight mode is an object of ``autopilot.modes`` that the autopilot enters, asks for a
+setpoint every frame in flight and exits. Its clock is the ``time_usec`` of the sensor frames it is
+given; it never reads the wall clock. The GCS and SITL links (``autopilot.gcs``, ``sim_link.py``) call
+the command methods and :meth:`Autopilot.sensor_frame`; they hold no flight logic.
 """
 
 from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass, field
+from collections.abc import Callable
+from dataclasses import dataclass
+from enum import Enum
 
 import numpy as np
 
 from autopilot import control as C
+from autopilot import geofence as F
 from autopilot import mission as M
 from autopilot.estimator import Estimator, EstimatorConfig
-from autopilot.modes import Landed, Mode, Phase, mode_name
+from autopilot.modes import ON_GROUND, REGISTRY, FlightMode, Landed, Mode, Phase
+from autopilot.modes.mission import MissionStage, MissionState
+from autopilot.modes.offboard import Setpoint
 from autopilot.params import ParamTable
 from heli_sitl.model.frames import geodetic_to_ned, ned_to_geodetic
 from heli_sitl.model.params import Vehicle, load_vehicle
@@ -26,16 +33,17 @@ from heli_sitl.model.params import Vehicle, load_vehicle
 ACCEPTED, TEMPORARILY_REJECTED, DENIED, UNSUPPORTED, FAILED = 0, 1, 2, 3, 4
 FORCE_MAGIC = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2: force
 ALONG_CRUISE = 0.2  # weight of the along-track position error at cruise speed
+FENCE_CHECK_FRAMES = 25  # the geofence is checked every 25 frames (0.1 s at 250 Hz)
+GROUND_WAIT_S = 10.0  # armed with the rotor at speed and nothing to fly: disarm (PX4 COM_DISARM_PRFLT)
+
+Offboard = Setpoint  # the name the links used before the modes had their own modules
 
 
-@dataclass
-class Offboard:
-    """The last offboard setpoint (NED): position and/or velocity, yaw, and its simulated time."""
-
-    pos: np.ndarray | None = None
-    vel: np.ndarray | None = None
-    yaw: float | None = None
-    t: float = -1e9
+class Failsafe(Enum):
+    NONE = ""
+    GCS = "gcs"  # the GCS link lost: Hold, then RTL
+    GPS = "gps"  # no fix: level, descend
+    EKF = "ekf"  # the estimate diverged: Land without horizontal position control
 
 
 @dataclass
@@ -46,25 +54,12 @@ class Event:
 
 
 @dataclass
-class _Leg:
-    seq: int
-    track: M.Track
-    yaw: float
-    hold: float = 0.0
-    acc_rad: float = 1.0
-    reached_t: float = -1.0
+class Target:
+    """The last FOLLOW_TARGET position and velocity (NED about the estimator's origin)."""
 
-
-@dataclass
-class MissionState:
-    items: list[M.Item] = field(default_factory=list)
-    current: int = 0
-    leg: _Leg | None = None
-    stage: str = "idle"  # idle, takeoff, nav, hold, land, rtl, done
-    need_takeoff: bool = False  # lifted off in Mission: climb before the first item unless a takeoff
-    speed: float = 5.0
-    climb: float = 1.0
-    descent: float = 1.0
+    pos: np.ndarray
+    vel: np.ndarray
+    t: float
 
 
 class Autopilot:
@@ -77,36 +72,42 @@ class Autopilot:
         cfg = est_config or EstimatorConfig(g=self.vehicle["g"])
         self.est = Estimator(cfg)
         self.col_hover = float(self.ctl.trim.tab_u[0, 4])
+        self.zero3 = np.zeros(3)  # a zero vector the setpoints share (never written)
+        self.modes: dict[Mode, FlightMode] = {Mode(word): cls(self) for word, cls in REGISTRY.items()}
         self.mode = Mode.HOLD
+        self.flight = self.modes[Mode.HOLD]
         self.phase = Phase.DISARMED
         self.armed = False
         self.t = 0.0
         self.t_us = 0
         self.t_phase = 0.0
-        self.home: np.ndarray | None = None  # NED of the take-off point
+        self.home: np.ndarray | None = None  # NED of home: the first valid global position, then arming
         # queues the links drain; bounded, so a run without a GCS link or a log cannot grow them
         self.events: deque[Event] = deque(maxlen=10000)
         self.status: deque[tuple[int, str]] = deque(maxlen=100)  # (MAV_SEVERITY, text) for STATUSTEXT
         self.reached: deque[int] = deque(maxlen=1000)
         self.mission = MissionState()
-        self.offboard = Offboard()
+        self.fence = F.Fence()
+        self.rally: list[M.Item] = []
+        self.offboard = Setpoint()
+        self.sticks: tuple[float, float, float, float, float] | None = None  # x, y, z, r, t (MANUAL_CONTROL)
+        self.target: Target | None = None  # follow target
+        self.failed: set[str] = set()  # injected sensor failures: "gps", "mag", "baro"
         self.controls = np.zeros(5)
-        self._hold_point = np.zeros(3)
-        self._hold_yaw = 0.0
-        self._track: M.Track | None = None  # takeoff / RTL track
-        self._rtl_stage = ""
+        self.hold_point = np.zeros(3)
+        self.hold_yaw = 0.0
         self._land_timer = 0.0
-        self._touch_t = -1.0
-        self._takeoff_alt = 0.0
+        self._liftoff_vd = 0.0
         self.ref_pos = np.zeros(3)
         self.ref_vel = np.zeros(3)
+        self.gyro = np.zeros(3)  # the last raw gyro sample [rad/s]
+        self.accel = np.zeros(3)  # the last raw specific force [m/s^2]
         self.frames = 0
         # simulated time [s] of the last sample of each sensor (GPS: of the last 3D fix), for health
         self.sensor_t = {"imu": -1e9, "mag": -1e9, "baro": -1e9, "gps": -1e9}
-        # "", "gcs" (link lost: Hold, then RTL), "gps" (no fix: level, descend), "ekf" (the estimate
-        # diverged: Land without horizontal position control)
-        self.failsafe = ""
+        self.failsafe = Failsafe.NONE
         self._failsafe_t = 0.0
+        self._fence_out = False
         # GPS innovation monitor: the simulated time of the first of an unbroken run of fixes each of
         # which had a component rejected by the estimator's gate (None: the last fix passed)
         self._gps_rej_since: float | None = None
@@ -138,7 +139,7 @@ class Autopilot:
     # ------------------------------------------------------------------------------------------------
     def gps(self, t_valid_us: int, lat: float, lon: float, alt: float, vel_ned: np.ndarray, fix: int) -> None:
         """A GPS fix (lat/lon [deg], alt [m MSL], velocity NED [m/s]) valid at ``t_valid_us``."""
-        if fix < 3:
+        if fix < 3 or "gps" in self.failed:
             return
         self.sensor_t["gps"] = self.t
         if self.est.origin is None:
@@ -191,18 +192,22 @@ class Autopilot:
         """One HIL_SENSOR frame: estimate, decide, control. Returns controls[0..4] (4: rotor run)."""
         dt = (t_us - self.t_us) * 1e-6 if self.frames else 0.004
         self.t_us = t_us
-        self.t = t_us * 1e-6
+        t = self.t = t_us * 1e-6
         self.frames += 1
         est = self.est
-        est.imu(self.t, gyro, accel)
-        self.sensor_t["imu"] = self.t
-        if baro_alt is not None:
+        est.imu(t, gyro, accel)
+        st = self.sensor_t
+        st["imu"] = t
+        if baro_alt is not None and "baro" not in self.failed:
             est.baro(baro_alt)
-            self.sensor_t["baro"] = self.t
-        if mag is not None:
+            st["baro"] = t
+        if mag is not None and "mag" not in self.failed:
             est.mag(mag)
-            self.sensor_t["mag"] = self.t
-        self._gyro = gyro
+            st["mag"] = t
+        self.gyro = gyro
+        self.accel = accel
+        if self.home is None and self.frames % 25 == 0 and self.global_position_ok():
+            self.home = est.pos.copy()  # as PX4: home where the global position first became valid
         self._decide(dt)
         return self.controls
 
@@ -210,10 +215,16 @@ class Autopilot:
     # state reported to the GCS
     # ------------------------------------------------------------------------------------------------
     @property
+    def flying(self) -> bool:
+        return self.armed and self.phase == Phase.FLYING
+
+    @property
     def landed_state(self) -> Landed:
-        if self.phase in (Phase.DISARMED, Phase.SPOOLUP, Phase.GROUND, Phase.TOUCHDOWN):
+        """MAV_LANDED_STATE as PX4 reports it: on the ground until lift-off; TAKEOFF while climbing out
+        (lift-off, a takeoff mode or a mission's takeoff), LANDING while descending to land."""
+        if self.phase in ON_GROUND or self.phase == Phase.TOUCHDOWN:
             return Landed.ON_GROUND
-        if self.phase == Phase.LIFTOFF or (self.mode == Mode.TAKEOFF and self.phase == Phase.FLYING):
+        if self.phase == Phase.LIFTOFF or self.flight.taking_off():
             return Landed.TAKEOFF
         if self._landing():
             return Landed.LANDING
@@ -225,13 +236,11 @@ class Autopilot:
             return 0
         if self._landing():
             return 3
-        if self.mode == Mode.HOLD or (self.mode == Mode.MISSION and self.mission.stage in ("hold", "done")):
-            return 2
-        return 1
+        return 2 if self.flight.holding() else 1
 
     def height(self) -> float:
         """Height above the take-off point [m] (estimated)."""
-        if self.home is None:  # before the first arming, home is where the vehicle stands
+        if self.home is None:  # before home is set, home is where the vehicle stands
             return 0.0
         return float(self.home[2] - self.est.pos[2])
 
@@ -243,94 +252,110 @@ class Autopilot:
         return ned_to_geodetic(float(p[0]), float(p[1]), float(p[2]), *self.est.origin)
 
     def home_geodetic(self) -> tuple[float, float, float] | None:
-        if self.est.origin is None:
+        """Home (lat, lon, alt MSL), None until it is set (the first valid global position)."""
+        if self.est.origin is None or self.home is None:
             return None
-        h = self.home if self.home is not None else self.est.pos
+        h = self.home
         return ned_to_geodetic(float(h[0]), float(h[1]), float(h[2]), *self.est.origin)
 
+    def to_ned(self, lat: float, lon: float, alt: float | None = None) -> np.ndarray:
+        """NED about the estimator's origin of a geodetic position (alt None: the origin's)."""
+        lat0, lon0, alt0 = self.est.origin
+        return np.array(geodetic_to_ned(lat, lon, alt0 if alt is None else alt, lat0, lon0, alt0))
+
     # ------------------------------------------------------------------------------------------------
-    # commands (COMMAND_LONG / COMMAND_INT handlers call these); each returns (MAV_RESULT, reason)
+    # health: one story for the SYS_STATUS bits, is_armable and arming
     # ------------------------------------------------------------------------------------------------
-    def prearm(self) -> str:
-        """Empty when arming is allowed, else the first failing check."""
+    def global_position_ok(self) -> str:
+        """ "" while the estimator's global position is valid (as PX4: position known, settled, with
+        GPS, within COM_ARM_EKF_POS, not diverged), else why not. The GPS health bit, home, pre-arm."""
         ok, why = self.est.converged()
         if not ok:
             return why
         if self.est.std()[6] > self.params["COM_ARM_EKF_POS"]:
             return "position estimate too uncertain"
         why = self.divergence()
+        return f"estimate diverged ({why})" if why else ""
+
+    def global_position_valid(self) -> bool:
+        return self.global_position_ok() == ""
+
+    def prearm(self) -> str:
+        """Empty when arming is allowed, else the first failing check."""
+        why = self.global_position_ok()
         if why:
-            return f"estimate diverged ({why})"
+            return why
         phi, theta, _ = self.est.euler()
         if max(abs(phi), abs(theta)) > math.radians(15):
             return "vehicle not level"
         return ""
 
+    # ------------------------------------------------------------------------------------------------
+    # commands (COMMAND_LONG / COMMAND_INT handlers call these); each returns (MAV_RESULT, reason)
+    # ------------------------------------------------------------------------------------------------
     def arm(self, force: bool = False) -> tuple[int, str]:
         if self.armed:
             return ACCEPTED, ""
         why = "" if force else self.prearm()
         if why:
-            self._say(4, f"Arming denied: {why}")
+            self.say(4, f"Arming denied: {why}")
             return DENIED, why
         self.armed = True
         self.home = self.est.pos.copy()
-        self._hold_point = self.est.pos.copy()
-        self._hold_yaw = self.est.euler()[2]
+        self.hold_point = self.est.pos.copy()
+        self.hold_yaw = self.est.euler()[2]
         self._set_phase(Phase.SPOOLUP)
-        self._event("armed")
-        self._say(6, "Armed: rotor run-up")
+        self.event("armed")
+        self.say(6, "Armed: rotor run-up")
         return ACCEPTED, ""
 
     def disarm(self, force: bool = False) -> tuple[int, str]:
         if not self.armed:
             return ACCEPTED, ""
         if self.phase in (Phase.LIFTOFF, Phase.FLYING) and not force:
-            self._say(4, "Disarming denied: not landed")
+            self.say(4, "Disarming denied: not landed")
             return DENIED, "not landed"
         self._disarm("by command")
         return ACCEPTED, ""
 
     def _no_position(self) -> tuple[int, str] | None:
         """A refusal while the estimate has diverged: only the failsafe landing flies then."""
-        if self.failsafe != "ekf":
+        if self.failsafe != Failsafe.EKF:
             return None
-        self._say(4, "Denied: navigation estimate diverged")
+        self.say(4, "Denied: navigation estimate diverged")
         return DENIED, "navigation estimate diverged"
 
     def set_mode(self, mode: Mode) -> tuple[int, str]:
-        if mode == Mode.POSCTL:
-            mode = Mode.HOLD
-        if mode != Mode.LAND and (refusal := self._no_position()):
+        """Select a mode (on the ground only selected, as in PX4: the flight starts after arming)."""
+        m = self.modes[Mode(mode)]
+        if m.needs_position and (refusal := self._no_position()):
             return refusal
-        if mode == Mode.MISSION and not self.mission.items:
-            self._say(4, "Mission mode denied: no mission")
-            return DENIED, "no mission"
-        if mode == Mode.OFFBOARD and self.t - self.offboard.t > self.params["COM_OF_LOSS_T"]:
-            self._say(4, "Offboard denied: no setpoint")
-            return DENIED, "no offboard setpoint"
-        # on the ground the mode is only selected (as in PX4): the flight starts after arming
-        self._enter(mode)
+        why = m.allowed()
+        if why:
+            self.say(4, f"{m.name.capitalize()} mode denied: {why}")
+            return DENIED, why
+        self.switch(mode)
         return ACCEPTED, ""
 
     def takeoff(self, alt_rel: float | None = None) -> tuple[int, str]:
         if refusal := self._no_position():
             return refusal
+        tk = self.modes[Mode.TAKEOFF]
         if alt_rel is not None and math.isfinite(alt_rel) and alt_rel > 0:
-            self._takeoff_alt = float(alt_rel)
+            tk.alt = float(alt_rel)
         else:
-            self._takeoff_alt = self.params["MIS_TAKEOFF_ALT"]
+            tk.alt = self.params["MIS_TAKEOFF_ALT"]
         if not self.armed:
             res = self.arm()
             if res[0] != ACCEPTED:
                 return res
-        self._enter(Mode.TAKEOFF)
+        self.switch(Mode.TAKEOFF)
         return ACCEPTED, ""
 
     def land(self) -> tuple[int, str]:
         if not self.armed:
             return DENIED, "not armed"
-        self._enter(Mode.LAND)
+        self.switch(Mode.LAND)
         return ACCEPTED, ""
 
     def rtl(self) -> tuple[int, str]:
@@ -338,7 +363,7 @@ class Autopilot:
             return DENIED, "not armed"
         if refusal := self._no_position():
             return refusal
-        self._enter(Mode.RTL)
+        self.switch(Mode.RTL)
         return ACCEPTED, ""
 
     def mission_start(self, first: int = 0) -> tuple[int, str]:
@@ -348,14 +373,17 @@ class Autopilot:
             return DENIED, "first item out of range"
         if refusal := self._no_position():
             return refusal
+        if (why := self._mission_outside_fence()) != "":
+            self.say(4, f"Mission denied: {why}")
+            return DENIED, why
         self.mission.current = first
-        self.mission.stage = "idle"
+        self.mission.stage = MissionStage.IDLE
         self.mission.leg = None
         if not self.armed:
             res = self.arm()
             if res[0] != ACCEPTED:
                 return res
-        self._enter(Mode.MISSION)
+        self.switch(Mode.MISSION)
         return ACCEPTED, ""
 
     def mission_set_current(self, seq: int) -> tuple[int, str]:
@@ -364,11 +392,11 @@ class Autopilot:
             return DENIED, "item out of range"
         self.mission.current = seq
         self.mission.leg = None
-        self.mission.stage = "idle"
+        self.mission.stage = MissionStage.IDLE
         return ACCEPTED, ""
 
     def change_speed(self, speed: float) -> tuple[int, str]:
-        """DO_CHANGE_SPEED: the horizontal speed of missions and returns [m/s]."""
+        """DO_CHANGE_SPEED: the horizontal speed of missions, repositions and returns [m/s]."""
         if not math.isfinite(speed) or speed < 0:
             return ACCEPTED, ""  # -1 or NaN: unchanged
         if speed == 0 or speed > self.params["MPC_XY_VEL_MAX"]:
@@ -376,77 +404,217 @@ class Autopilot:
         self.mission.speed = float(speed)
         return ACCEPTED, ""
 
+    def _target_ok(self, ned: np.ndarray) -> str:
+        """Why a commanded position cannot be flown to ("" when it can)."""
+        if not np.all(np.isfinite(ned)) or float(self.home[2] - ned[2]) < 1.0:
+            return "position out of range"
+        if float(np.hypot(*(ned[:2] - self.est.pos[:2]))) > 2000.0:
+            return "position too far"
+        if not self.fence_ok(ned):
+            return "position outside the geofence"
+        return ""
+
+    def _when_flying(self, action: Callable[[], None]) -> None:
+        """Fly ``action`` now in flight; from the top of the takeoff while on the ground, lifting off or
+        climbing out (a takeoff is started when none is under way): PX4 accepts these during spool-up."""
+        if self.phase == Phase.FLYING and self.mode != Mode.TAKEOFF:
+            action()
+            return
+        if self.mode != Mode.TAKEOFF:
+            self.modes[Mode.TAKEOFF].alt = self.params["MIS_TAKEOFF_ALT"]
+            self.switch(Mode.TAKEOFF)
+        self.modes[Mode.TAKEOFF].then = action
+
     def reposition(self, ned: np.ndarray, yaw: float | None) -> tuple[int, str]:
-        """DO_REPOSITION: hold at ``ned`` (NED of the origin) [m], heading ``yaw`` [rad] when given."""
-        if not self.armed or self.phase != Phase.FLYING:
-            return DENIED, "not flying"
+        """DO_REPOSITION: fly to ``ned`` (NED of the origin) [m] and hold there, heading ``yaw`` [rad]."""
+        if not self.armed:
+            return DENIED, "not armed"
         if refusal := self._no_position():
             return refusal
-        if not np.all(np.isfinite(ned)) or float(self.home[2] - ned[2]) < 1.0:
-            return DENIED, "position out of range"
-        if float(np.hypot(*(ned[:2] - self.est.pos[:2]))) > 2000.0:
-            return DENIED, "position too far"
-        self._enter(Mode.HOLD)
-        self._hold_point = np.asarray(ned, dtype=float).copy()
-        if yaw is not None and math.isfinite(yaw):
-            self._hold_yaw = float(yaw)
+        if why := self._target_ok(ned):
+            return DENIED, why
+        ned = np.asarray(ned, dtype=float).copy()
+
+        def go() -> None:
+            self.switch(Mode.HOLD)
+            self.modes[Mode.HOLD].goto(ned, yaw)
+
+        self._when_flying(go)
+        return ACCEPTED, ""
+
+    def orbit(
+        self, centre: np.ndarray, radius: float, speed: float, yaw_mode: int, turns: float
+    ) -> tuple[int, str]:
+        """MAV_CMD_DO_ORBIT about ``centre`` (NED) [m]; radius [m] (< 0 counter-clockwise), speed [m/s]."""
+        if not self.armed:
+            return DENIED, "not armed"
+        if refusal := self._no_position():
+            return refusal
+        if not (math.isfinite(radius) and 1.0 <= abs(radius) <= 1000.0):
+            return DENIED, "radius out of range"
+        if not (math.isfinite(speed) and 0.0 < speed <= self.params["MPC_XY_VEL_MAX"]):
+            return DENIED, "speed out of range"
+        if why := self._target_ok(centre):
+            return DENIED, why
+        centre = np.asarray(centre, dtype=float).copy()
+
+        def go() -> None:
+            self.switch(Mode.ORBIT)
+            self.modes[Mode.ORBIT].set(centre, radius, speed, yaw_mode, turns)
+
+        self._when_flying(go)
+        return ACCEPTED, ""
+
+    def follow_target(self, pos: np.ndarray, vel: np.ndarray) -> None:
+        """A FOLLOW_TARGET position and velocity (NED)."""
+        self.target = Target(np.asarray(pos, dtype=float), np.asarray(vel, dtype=float), self.t)
+
+    def manual_control(self, x: float, y: float, z: float, r: float) -> None:
+        """MANUAL_CONTROL sticks: x forward, y right, r yaw (-1..1), z throttle (0..1); flown in the
+        stick modes once the rotor is at speed, kept during the run-up."""
+        self.sticks = (x, y, z, r, self.t)
+
+    def inject_failure(self, unit: str, off: bool) -> tuple[int, str]:
+        """SYS_FAILURE_EN failure injection: ``unit`` ("gps", "mag", "baro") off, or back (off False)."""
+        if int(self.params["SYS_FAILURE_EN"]) != 1:
+            return DENIED, "failure injection disabled (SYS_FAILURE_EN)"
+        if off:
+            self.failed.add(unit)
+            self.say(4, f"Failure injected: {unit} off")
+        else:
+            self.failed.discard(unit)
+            self.say(6, f"Failure removed: {unit}")
         return ACCEPTED, ""
 
     def sim_link(self, lost: bool) -> None:
         """The SITL link closed (``lost``) or is back: the vehicle is frozen meanwhile, so the
         autopilot only waits and resumes where it was (its clock is the SITL's)."""
-        self._say(4, "SITL link lost: waiting" if lost else "SITL link back: resuming")
-        self._event("sim_link", "lost" if lost else "back")
+        self.say(4, "SITL link lost: waiting" if lost else "SITL link back: resuming")
+        self.event("sim_link", "lost" if lost else "back")
 
     def gcs_link(self, lost: bool) -> None:
-        """The GCS link says a ground station stopped (``lost``) or resumed sending heartbeats."""
+        """The GCS link says the ground stations stopped (``lost``) or resumed sending heartbeats."""
         if lost == self.gcs_lost:
             return
         self.gcs_lost = lost
         if not lost:
-            self._say(6, "GCS link regained")
-            if self.failsafe == "gcs":
-                self.failsafe = ""
+            self.say(6, "GCS link regained")
+            if self.failsafe == Failsafe.GCS:
+                self.failsafe = Failsafe.NONE
             return
         if self.armed and self.phase == Phase.FLYING and self.mode not in (Mode.RTL, Mode.LAND):
-            self.failsafe = "gcs"
+            self.failsafe = Failsafe.GCS
             self._failsafe_t = self.t
-            self._say(3, "Failsafe: GCS link lost, Hold")
-            self._event("failsafe", "gcs")
-            self._enter(Mode.HOLD)
+            self.say(3, "Failsafe: GCS link lost, Hold")
+            self.event("failsafe", "gcs")
+            self.switch(Mode.HOLD)
         else:
-            self._say(4, "GCS link lost")
+            self.say(4, "GCS link lost")
 
     def _check_failsafes(self) -> None:
-        """Per frame in flight: the GCS link-loss RTL timer, the GPS-loss descent and the landing on
-        a diverged estimate."""
+        """Per frame in flight: the GCS link-loss RTL timer, the GPS-loss descent, the landing on a
+        diverged estimate, and every FENCE_CHECK_FRAMES the geofence."""
         P = self.params
-        if self.failsafe == "gcs" and self.t - self._failsafe_t >= P["HELI_DLL_RTL_T"]:
-            self.failsafe = ""
-            self._say(3, "Failsafe: GCS link still lost, RTL")
-            self._enter(Mode.RTL)
+        fs = self.failsafe
+        if fs == Failsafe.GCS and self.t - self._failsafe_t >= P["HELI_DLL_RTL_T"]:
+            self.failsafe = fs = Failsafe.NONE
+            self.say(3, "Failsafe: GCS link still lost, RTL")
+            self.switch(Mode.RTL)
         gps_lost = self.t - self.sensor_t["gps"] > P["COM_POS_FS_DELAY"]
-        if gps_lost and self.failsafe not in ("gps", "ekf") and self.phase == Phase.FLYING:
-            self.failsafe = "gps"
+        no_position = fs in (Failsafe.GPS, Failsafe.EKF)
+        if gps_lost and not no_position and self.phase == Phase.FLYING:
+            self.failsafe = Failsafe.GPS
             self._failsafe_t = self.t
-            self._hold_yaw = self.est.euler()[2]
-            self._say(2, "Failsafe: GPS lost, level and descend")
-            self._event("failsafe", "gps")
-        elif self.failsafe == "gps" and not gps_lost:
-            self.failsafe = ""
-            self._say(4, "GPS regained: Hold")
-            self._enter(Mode.HOLD)
+            self.hold_yaw = self.est.euler()[2]
+            self.say(2, "Failsafe: GPS lost, level and descend")
+            self.event("failsafe", "gps")
+        elif fs == Failsafe.GPS and not gps_lost:
+            self.failsafe = Failsafe.NONE
+            self.say(4, "GPS regained: Hold")
+            self.switch(Mode.HOLD)
             if self.mode == Mode.HOLD:  # already in Hold: hold where the fix is now
-                self._hold_point = self.est.pos.copy()
-        if self.failsafe not in ("gps", "ekf"):
+                self.hold_point = self.est.pos.copy()
+        if self.failsafe not in (Failsafe.GPS, Failsafe.EKF):
             why = self.divergence()
             if why:
-                self.failsafe = "ekf"
+                self.failsafe = Failsafe.EKF
                 self._failsafe_t = self.t
-                self._say(2, f"Failsafe: EKF diverged, land ({why})")
-                self._event("failsafe", "ekf")
-                self._enter(Mode.LAND)
-                self._hold_yaw = self.est.euler()[2]
+                self.say(2, f"Failsafe: EKF diverged, land ({why})")
+                self.event("failsafe", "ekf")
+                self.switch(Mode.LAND)
+                self.hold_yaw = self.est.euler()[2]
+        if self.frames % FENCE_CHECK_FRAMES == 0 and self.failsafe == Failsafe.NONE:
+            self._check_fence()
+
+    # ------------------------------------------------------------------------------------------------
+    # geofence and rally points
+    # ------------------------------------------------------------------------------------------------
+    def fence_ok(self, ned: np.ndarray) -> bool:
+        """A position inside the uploaded fence and the GF_MAX_HOR_DIST / GF_MAX_VER_DIST bounds."""
+        P = self.params
+        home = self.home if self.home is not None else self.est.pos
+        h_max, v_max = P["GF_MAX_HOR_DIST"], P["GF_MAX_VER_DIST"]
+        if h_max > 0 and math.hypot(ned[0] - home[0], ned[1] - home[1]) > h_max:
+            return False
+        if v_max > 0 and home[2] - ned[2] > v_max:
+            return False
+        return self.fence.empty or self.fence.inside(float(ned[0]), float(ned[1]))
+
+    def _mission_outside_fence(self) -> str:
+        if self.fence.empty and self.params["GF_MAX_HOR_DIST"] <= 0 and self.params["GF_MAX_VER_DIST"] <= 0:
+            return ""
+        for it in self.mission.items:
+            if it.command in (M.NAV_WAYPOINT, M.NAV_LOITER_TIME, M.NAV_LAND, M.NAV_TAKEOFF) and (
+                it.lat != 0.0 or it.lon != 0.0
+            ):
+                if not self.fence_ok(self.item_ned(it)):
+                    return f"item {it.seq} outside the geofence"
+        return ""
+
+    def _check_fence(self) -> None:
+        inside = self.fence_ok(self.est.pos)
+        if inside or self._fence_out:
+            self._fence_out = not inside
+            return
+        self._fence_out = True
+        action = int(self.params["GF_ACTION"])
+        self.event("geofence", str(action))
+        if action == 0:
+            return
+        if action == 1 or self.mode in (Mode.RTL, Mode.LAND):
+            self.say(4, "Geofence exceeded")
+        elif action == 3:
+            self.say(3, "Geofence exceeded: RTL")
+            self.switch(Mode.RTL)
+        elif action == 5:
+            self.say(3, "Geofence exceeded: Land")
+            self.switch(Mode.LAND)
+        else:
+            self.say(3, "Geofence exceeded: Hold")
+            self.switch(Mode.HOLD)
+
+    def set_fence(self, items: list[M.Item]) -> None:
+        F.check_fence_items(items)
+        if items and self.est.origin is None:
+            raise F.FenceError("no position yet: the fence cannot be placed", 1)
+        self.fence = F.build_fence(items, lambda lat, lon: tuple(self.to_ned(lat, lon)[:2]))
+
+    def set_rally(self, items: list[M.Item]) -> None:
+        F.check_rally_items(items)
+        self.rally = list(items)
+
+    def return_point(self) -> np.ndarray:
+        """Where a return goes: home, or a rally point closer than home (PX4 RTL_TYPE 0)."""
+        best = self.home
+        if self.rally and self.est.origin is not None:
+            p = self.est.pos
+            d_best = math.hypot(p[0] - best[0], p[1] - best[1])
+            for it in self.rally:
+                r = self.to_ned(it.lat, it.lon)
+                d = math.hypot(p[0] - r[0], p[1] - r[1])
+                if d < d_best:
+                    best, d_best = np.array([r[0], r[1], self.home[2]]), d
+        return best
 
     def set_mission(self, items: list[M.Item]) -> None:
         """Replace the mission (already checked item by item)."""
@@ -454,152 +622,72 @@ class Autopilot:
             M.check_item(it)
         self.mission = MissionState(items=list(items), speed=self.params["MPC_XY_CRUISE"])
         if self.mode == Mode.MISSION:
-            self._enter(Mode.HOLD)
+            self.switch(Mode.HOLD)
 
-    def offboard_setpoint(self, pos: np.ndarray | None, vel: np.ndarray | None, yaw: float | None) -> None:
-        """An offboard setpoint (NED); ``yaw`` None keeps the heading (the last one set, else the present)."""
-        if yaw is None:
+    def offboard_setpoint(
+        self, pos: np.ndarray | None, vel: np.ndarray | None, yaw: float | None, yaw_rate: float | None = None
+    ) -> None:
+        """An offboard setpoint (NED); ``yaw`` and ``yaw_rate`` None keep the heading (the last one set,
+        else the present); a yaw rate [rad/s] turns the heading at that rate."""
+        if yaw is None and yaw_rate is None:
             yaw = self.offboard.yaw if self.offboard.yaw is not None else self.est.euler()[2]
-        self.offboard = Offboard(pos=pos, vel=vel, yaw=yaw, t=self.t)
+        self.offboard = Setpoint(pos=pos, vel=vel, yaw=yaw, yaw_rate=yaw_rate, t=self.t)
+
+    def offboard_attitude(
+        self, roll: float, pitch: float, yaw: float, thrust: float, yaw_rate: float | None
+    ) -> None:
+        """An offboard attitude [rad] and thrust (0..1, MPC_THR_HOVER hovers) setpoint."""
+        self.offboard = Setpoint(attitude=(roll, pitch, yaw), thrust=thrust, yaw_rate=yaw_rate, t=self.t)
+
+    def thrust_collective(self, thrust: float) -> float:
+        """The collective for a thrust fraction: MPC_THR_HOVER gives the hover collective, 0 none."""
+        col0 = self.ctl.col0
+        f = max(0.0, min(1.0, thrust)) / self.params["MPC_THR_HOVER"]
+        return max(-1.0, min(1.0, col0 + (self.col_hover - col0) * f))
 
     # ------------------------------------------------------------------------------------------------
-    # decisions
+    # what the modes use
     # ------------------------------------------------------------------------------------------------
-    def _say(self, severity: int, text: str) -> None:
+    def say(self, severity: int, text: str) -> None:
         self.status.append((severity, text[:50]))
 
-    def _event(self, name: str, detail: str = "") -> None:
+    def event(self, name: str, detail: str = "") -> None:
         self.events.append(Event(self.t, name, detail))
 
-    def _set_phase(self, phase: Phase) -> None:
-        self.phase = phase
-        self.t_phase = self.t
-
-    def _disarm(self, why: str) -> None:
-        self.armed = False
-        self.failsafe = ""
-        self._set_phase(Phase.DISARMED)
-        self.ctl.reset()
-        self._event("disarmed", why)
-        self._say(6, f"Disarmed ({why})")
-
-    def _enter(self, mode: Mode) -> None:
+    def switch(self, mode: Mode | str) -> None:
+        """Make ``mode`` the flight mode: the old one exits, the new one enters."""
+        mode = Mode[mode] if isinstance(mode, str) else Mode(mode)
         if mode == self.mode and mode != Mode.MISSION:
             return
-        resumed = mode == Mode.MISSION and self.mode != Mode.MISSION
-        self.mode = mode
+        previous, new = self.flight, self.modes[mode]
+        if new is not previous:
+            previous.exit()
+        self.mode, self.flight = mode, new
+        new.enter(previous)
+        self.event("mode", mode.name)
+        self.say(6, f"Mode {mode.name}")
+
+    def brake_point(self, keep_height: bool = False) -> None:
+        """Hold where a braking vehicle comes to rest (on the ground: where it stands), its heading."""
         p = self.est.pos.copy()
         v = self.est.vel
-        if mode == Mode.HOLD:
-            # stop: the hold point is where a braking vehicle comes to rest
-            a = self.params["MPC_ACC_HOR"]
-            self._hold_point = p.copy()
-            self._hold_point[:2] += v[:2] * np.hypot(v[0], v[1]) / (2 * a)
-            if self.phase in (Phase.DISARMED, Phase.SPOOLUP, Phase.GROUND):
-                self._hold_point = p.copy()
-            self._hold_yaw = self.est.euler()[2]
-        elif mode == Mode.TAKEOFF:
-            self._track = None
-        elif mode == Mode.RTL:
-            self._rtl_stage = "climb"
-            self._track = None
-        elif mode == Mode.LAND:
-            self._hold_point = p.copy()
-            self._hold_yaw = self.est.euler()[2]
-        elif resumed and self.mission.stage in ("takeoff", "nav", "hold"):
-            # resumed after another mode (a pause in Hold): the current item again, from here
-            self.mission.leg = None
-            self.mission.stage = "idle"
-        self._event("mode", mode_name(mode))
-        self._say(6, f"Mode {mode_name(mode)}")
+        z = self.hold_point[2]
+        a = self.params["MPC_ACC_HOR"]
+        self.hold_point = p.copy()
+        self.hold_point[:2] += v[:2] * np.hypot(v[0], v[1]) / (2 * a)
+        if self.phase in ON_GROUND:
+            self.hold_point = p.copy()
+        if keep_height:
+            self.hold_point[2] = z
+        self.hold_yaw = self.est.euler()[2]
 
-    def _landing(self) -> bool:
-        if self.mode == Mode.LAND or self.failsafe in ("gps", "ekf"):
-            return True
-        if self.mode == Mode.RTL and self._rtl_stage == "land":
-            return True
-        if self.mode == Mode.MISSION and self.mission.stage == "rtl" and self._rtl_stage == "land":
-            return True
-        return self.mode == Mode.MISSION and self.mission.stage == "land"
-
-    def _wants_flight(self) -> bool:
-        if self.mode in (Mode.TAKEOFF, Mode.OFFBOARD):
-            return True
-        return self.mode == Mode.MISSION and self.mission.stage != "done"
-
-    def _decide(self, dt: float) -> None:
-        est = self.est
-        c = self.controls
-        if self.phase == Phase.DISARMED:
-            c[:] = (0.0, 0.0, self.ctl.col0, 0.0, 0.0)
-            return
-        t_in = self.t - self.t_phase
-        if self.phase == Phase.SPOOLUP:
-            c[:] = (0.0, 0.0, self.ctl.col0, 0.0, 1.0)
-            if t_in >= self.params["COM_SPOOLUP_TIME"]:
-                self._set_phase(Phase.GROUND)
-                self._event("rotor_ready")
-            return
-        if self.phase == Phase.GROUND:
-            c[:] = (0.0, 0.0, self.ctl.col0, 0.0, 1.0)
-            if self._wants_flight():
-                self.ctl.reset()
-                self._hold_point = est.pos.copy()
-                self._hold_yaw = est.euler()[2]
-                self._set_phase(Phase.LIFTOFF)
-                self._liftoff_vd = 0.0
-                self._event("liftoff_start")
-                if self.mode == Mode.MISSION:
-                    self.mission.need_takeoff = True
-            elif t_in > 10.0:
-                self._disarm("no takeoff")
-            return
-        if self.phase == Phase.TOUCHDOWN:
-            # lower the collective to zero thrust, then disarm
-            f = min(1.0, t_in / 1.0)
-            c[0] = c[1] = c[3] = 0.0
-            c[2] = c[2] + (self.ctl.col0 - c[2]) * f
-            c[4] = 1.0
-            if t_in >= self.params["COM_DISARM_LAND"]:
-                self._disarm("landed")
-                if self.mode == Mode.MISSION:
-                    self.mission.stage = "done"
-            return
-        # LIFTOFF and FLYING: the cascade runs
-        sp = self.ctl.sp
-        sp[C.SP_INTEGRATE] = 2.0 if self.phase == Phase.FLYING else 1.0
-        if self.phase == Phase.FLYING:
-            self._check_failsafes()
-        self._setpoint(dt)
-        if self.phase == Phase.LIFTOFF and self.height() > 0.4:
-            self._set_phase(Phase.FLYING)
-            self._event("takeoff")
-        self.ctl.step_from_state(est.x, self._gyro, dt, c)
-        if self._landing() and self.phase == Phase.FLYING:
-            self._detect_touchdown(dt)
-
-    def _detect_touchdown(self, dt: float) -> None:
-        """Ground contact: descent commanded, no descent measured, thrust well below hover for 0.5 s."""
-        vd = float(self.est.vel[2])
-        col0 = self.ctl.col0
-        thrust_frac = (col0 - self.controls[2]) / (col0 - self.col_hover)
-        if self.ctl.diag[2] > 0.2 and abs(vd) < 0.15 and thrust_frac < 0.8:
-            self._land_timer += dt
-        else:
-            self._land_timer = 0.0
-        if self._land_timer > 0.5:
-            self._land_timer = 0.0
-            self._set_phase(Phase.TOUCHDOWN)
-            self._event("touchdown")
-            self._say(6, "Landing detected")
-
-    # ------------------------------------------------------------------------------------------------
-    # setpoints per mode
-    # ------------------------------------------------------------------------------------------------
-    def _put(
+    def put(
         self, pos: np.ndarray, vel: np.ndarray, yaw: float, pos_xy: bool = True, pos_z: bool = True,
-        acc: np.ndarray | None = None, track: M.Track | None = None,
+        acc: np.ndarray | None = None, track: M.Track | None = None, yaw_rate: float = 0.0,
+        attitude: tuple[float, float, float] | None = None,
     ) -> None:  # fmt: skip
+        """The cascade's setpoint: position and velocity (NED), heading [rad], which position loops
+        run, the reference acceleration, the track being followed, a yaw rate, or an attitude."""
         sp = self.ctl.sp
         sp[C.SP_ALONG] = 1.0
         if track is not None and track.cruising:
@@ -614,126 +702,22 @@ class Autopilot:
         sp[C.SP_PSI] = yaw
         sp[C.SP_POS_XY] = 1.0 if pos_xy else 0.0
         sp[C.SP_POS_Z] = 1.0 if pos_z else 0.0
+        sp[C.SP_YAWRATE] = yaw_rate
+        if attitude is None:
+            sp[C.SP_ATT] = 0.0
+        else:
+            sp[C.SP_ATT] = 1.0
+            sp[C.SP_PHI], sp[C.SP_THETA], sp[C.SP_COL] = attitude
         self.ref_pos[:] = pos
         self.ref_vel[:] = vel
 
-    def _new_track(self, a: np.ndarray, b: np.ndarray, speed: float, v_up: float | None = None) -> M.Track:
+    def new_track(self, a: np.ndarray, b: np.ndarray, speed: float, v_up: float | None = None) -> M.Track:
         P = self.params
         return M.Track(
             a=a.copy(), b=b.copy(), speed=speed, accel=P["MPC_ACC_HOR"],
             v_up=v_up if v_up is not None else P["MPC_Z_VEL_MAX_UP"], v_dn=P["MPC_Z_VEL_MAX_DN"],
         )  # fmt: skip
 
-    def _land_setpoint(self, dt: float) -> None:
-        """Descend over the hold point: fast above MPC_LAND_ALT1, then at MPC_LAND_SPEED."""
-        P = self.params
-        vd = P["MPC_Z_VEL_MAX_DN"] if self.height() > P["MPC_LAND_ALT1"] else P["MPC_LAND_SPEED"]
-        self._put(self._hold_point, np.array([0.0, 0.0, vd]), self._hold_yaw, pos_z=False)
-
-    def _setpoint(self, dt: float) -> None:
-        mode = self.mode
-        if self.failsafe in ("gps", "ekf") and self.phase == Phase.FLYING:
-            # no trusted horizontal position: no position control; zero horizontal velocity on the
-            # estimate's velocity (level attitude; GPS velocity is gated apart from the position, and
-            # without a fix it is inertial), descent on the vertical estimate (barometer-aided),
-            # whatever the mode; touchdown then disarms. GPS loss descends slowly all the way, a
-            # diverged estimate as Land does (MPC_Z_VEL_MAX_DN above MPC_LAND_ALT1)
-            P = self.params
-            fast = self.failsafe == "ekf" and self.height() > P["MPC_LAND_ALT1"]
-            v = np.array([0.0, 0.0, P["MPC_Z_VEL_MAX_DN"] if fast else P["MPC_LAND_SPEED"]])
-            self._put(self.est.pos, v, self._hold_yaw, pos_xy=False, pos_z=False)
-            return
-        if self.phase == Phase.LIFTOFF:
-            # climb-rate ramp in ground contact: the vertical loop lifts the vehicle off
-            a_up = self.params["MPC_ACC_UP_MAX"]
-            self._liftoff_vd = max(-self.params["MPC_TKO_SPEED"], self._liftoff_vd - a_up * dt)
-            self._put(self._hold_point, np.array([0.0, 0.0, self._liftoff_vd]), self._hold_yaw, pos_z=False)
-            return
-        if mode == Mode.HOLD:
-            self._put(self._hold_point, np.zeros(3), self._hold_yaw)
-        elif mode == Mode.TAKEOFF:
-            self._takeoff_setpoint(dt, self._takeoff_alt or self.params["MIS_TAKEOFF_ALT"], done=Mode.HOLD)
-        elif mode == Mode.LAND:
-            self._land_setpoint(dt)
-        elif mode == Mode.RTL:
-            self._rtl_setpoint(dt)
-        elif mode == Mode.OFFBOARD:
-            self._offboard_setpoint()
-        elif mode == Mode.MISSION:
-            self._mission_setpoint(dt)
-
-    def _takeoff_setpoint(self, dt: float, alt: float, done: Mode | None) -> bool:
-        """Climb to ``alt`` above home over the lift-off point; True when there."""
-        if self._track is None:
-            b = self._hold_point.copy()
-            b[2] = self.home[2] - alt
-            a = self.est.pos.copy()
-            a[:2] = b[:2]
-            self._track = self._new_track(a, b, 10.0, v_up=self.params["MPC_TKO_SPEED"])
-        pos, vel = self._track.step(dt)
-        self._put(pos, vel, self._hold_yaw)
-        if self._track.done and abs(self.height() - alt) < 0.5:
-            target = self._track.b.copy()
-            self._track = None
-            if done is not None:
-                self._event("takeoff_done")
-                self._enter(done)
-                self._hold_point[2] = target[2]  # hold at the takeoff altitude, as PX4 does
-            return True
-        return False
-
-    def _rtl_setpoint(self, dt: float) -> None:
-        P = self.params
-        home = self.home
-        if self._rtl_stage == "climb":
-            alt = max(P["RTL_RETURN_ALT"], self.height())
-            if self._track is None:
-                a = self.est.pos.copy()
-                b = a.copy()
-                b[2] = home[2] - alt
-                self._track = self._new_track(a, b, 10.0)
-            pos, vel = self._track.step(dt)
-            self._put(pos, vel, self._hold_yaw)
-            if self._track.done:
-                self._rtl_stage = "return"
-                self._track = None
-        elif self._rtl_stage == "return":
-            if self._track is None:
-                a = self.ref_pos.copy()
-                b = home.copy()
-                b[2] = a[2]
-                self._track = self._new_track(a, b, P["MPC_XY_CRUISE"])
-                d = b - a
-                if math.hypot(d[0], d[1]) > 2.0:
-                    self._hold_yaw = math.atan2(d[1], d[0])
-            pos, vel = self._track.step(dt)
-            self._put(pos, vel, self._hold_yaw, acc=self._track.accel_ned(), track=self._track)
-            e = self.est.pos - self._track.b
-            if self._track.done and math.hypot(e[0], e[1]) < P["NAV_ACC_RAD"]:
-                self._rtl_stage = "land"
-                self._hold_point = self._track.b.copy()
-                self._track = None
-                self._event("rtl_home")
-        else:
-            self._land_setpoint(dt)
-
-    def _offboard_setpoint(self) -> None:
-        ob = self.offboard
-        if self.t - ob.t > self.params["COM_OF_LOSS_T"]:
-            self._say(4, "Offboard setpoint lost: Hold")
-            self._enter(Mode.HOLD)
-            self._put(self._hold_point, np.zeros(3), self._hold_yaw)
-            return
-        yaw = ob.yaw if ob.yaw is not None else self._hold_yaw
-        if ob.pos is not None:
-            self._put(ob.pos, ob.vel if ob.vel is not None else np.zeros(3), yaw)
-        else:
-            # velocity control: the reference integrates the velocity setpoint, position loop off
-            self._put(self.est.pos, ob.vel, yaw, pos_xy=False, pos_z=False)
-
-    # ------------------------------------------------------------------------------------------------
-    # mission executor
-    # ------------------------------------------------------------------------------------------------
     def item_ned(self, item: M.Item) -> np.ndarray:
         """NED [m] of a mission item's position (lat = lon = 0: the current horizontal position)."""
         lat0, lon0, alt0 = self.est.origin
@@ -745,126 +729,110 @@ class Autopilot:
             return p
         return np.array(geodetic_to_ned(item.lat, item.lon, alt_amsl, lat0, lon0, alt0))
 
-    def _mission_setpoint(self, dt: float) -> None:
-        ms = self.mission
-        P = self.params
-        while ms.stage in ("idle", "next"):
-            if ms.current >= len(ms.items):
-                ms.stage = "done"
-                self._event("mission_done")
-                self._say(6, "Mission finished: Hold")
-                self._enter(Mode.HOLD)
-                self._put(self._hold_point, np.zeros(3), self._hold_yaw)
-                return
-            it = ms.items[ms.current]
-            if it.command in M.PAYLOAD:  # no camera, gimbal or servo on board: passed over
-                self._item_reached(it.seq)
-                continue
-            if it.command == M.DO_CHANGE_SPEED:
-                kind, v = int(it.params[0]), it.params[1]
-                if math.isfinite(v) and v > 0:
-                    if kind in (0, 1):
-                        ms.speed = min(v, P["MPC_XY_VEL_MAX"])
-                    elif kind == 2:
-                        ms.climb = v
-                    elif kind == 3:
-                        ms.descent = v
-                self._item_reached(it.seq)
-                continue
-            self._start_item(it)
-        if ms.stage == "land":
-            self._land_setpoint(dt)
-            return
-        if ms.stage == "rtl":
-            self._rtl_setpoint(dt)
-            return
-        if ms.stage == "done":
-            self._put(self._hold_point, np.zeros(3), self._hold_yaw)
-            return
-        leg = ms.leg
-        it = ms.items[ms.current]
-        pos, vel = leg.track.step(dt)
-        self._put(pos, vel, leg.yaw, acc=leg.track.accel_ned(), track=leg.track)
-        if ms.stage in ("nav", "takeoff"):
-            e = self.est.pos - leg.track.b
-            if leg.track.done and math.hypot(e[0], e[1]) < leg.acc_rad and abs(e[2]) < max(leg.acc_rad, 0.7):
-                if ms.stage == "takeoff":  # the mission takeoff is done: now the item itself
-                    ms.need_takeoff = False
-                    ms.stage = "idle"
-                    return
-                if it.command == M.NAV_LAND:
-                    ms.stage = "land"
-                    self._hold_point = leg.track.b.copy()
-                    self._hold_yaw = leg.yaw
-                    return
-                ms.stage = "hold"
-                leg.reached_t = self.t
-        if ms.stage == "hold" and self.t - leg.reached_t >= leg.hold:
-            self._item_reached(it.seq)
+    # ------------------------------------------------------------------------------------------------
+    # the phases
+    # ------------------------------------------------------------------------------------------------
+    def _set_phase(self, phase: Phase) -> None:
+        self.phase = phase
+        self.t_phase = self.t
 
-    def _item_reached(self, seq: int) -> None:
-        self.reached.append(seq)
-        self._event("item_reached", str(seq))
-        self.mission.current += 1
-        self.mission.stage = "next"
+    def _disarm(self, why: str) -> None:
+        self.armed = False
+        self.failsafe = Failsafe.NONE
+        self._set_phase(Phase.DISARMED)
+        self.ctl.reset()
+        self.event("disarmed", why)
+        self.say(6, f"Disarmed ({why})")
 
-    def _start_item(self, it: M.Item) -> None:
-        ms = self.mission
-        P = self.params
-        if ms.leg is not None:  # legs join: the next starts where the last one ended
-            start = ms.leg.track.b.copy()
-        else:  # the first leg starts over the hold point, at the present height
-            start = self._hold_point.copy()
-            start[2] = self.est.pos[2]
-        yaw = ms.leg.yaw if ms.leg is not None else self._hold_yaw
-        if it.command == M.NAV_RETURN_TO_LAUNCH:
-            ms.stage = "rtl"
-            self._rtl_stage = "climb"
-            self._track = None
-            self._event("item_start", str(it.seq))
+    def _landing(self) -> bool:
+        return self.failsafe in (Failsafe.GPS, Failsafe.EKF) or self.flight.landing()
+
+    def _decide(self, dt: float) -> None:
+        est = self.est
+        c = self.controls
+        phase = self.phase
+        if phase == Phase.DISARMED:
+            c[:] = (0.0, 0.0, self.ctl.col0, 0.0, 0.0)
             return
-        if it.command == M.NAV_DELAY:
-            target = start.copy()  # wait where the last item left the vehicle
+        t_in = self.t - self.t_phase
+        if phase == Phase.SPOOLUP:
+            c[:] = (0.0, 0.0, self.ctl.col0, 0.0, 1.0)
+            if t_in >= self.params["COM_SPOOLUP_TIME"]:
+                self._set_phase(Phase.GROUND)
+                self.event("rotor_ready")
+            return
+        if phase == Phase.GROUND:
+            c[:] = (0.0, 0.0, self.ctl.col0, 0.0, 1.0)
+            if self.flight.wants_flight():
+                self.ctl.reset()
+                self.hold_point = est.pos.copy()
+                self.hold_yaw = est.euler()[2]
+                self._set_phase(Phase.LIFTOFF)
+                self._liftoff_vd = 0.0
+                self.event("liftoff_start")
+                if self.mode == Mode.MISSION:
+                    self.mission.need_takeoff = True
+            elif self.mode == Mode.LAND and t_in >= self.params["COM_DISARM_LAND"]:
+                self._disarm("landed")
+            elif t_in > GROUND_WAIT_S:
+                self._disarm("no takeoff")
+            return
+        if phase == Phase.TOUCHDOWN:
+            # lower the collective to zero thrust, then disarm
+            f = min(1.0, t_in / 1.0)
+            c[0] = c[1] = c[3] = 0.0
+            c[2] = c[2] + (self.ctl.col0 - c[2]) * f
+            c[4] = 1.0
+            if t_in >= self.params["COM_DISARM_LAND"]:
+                self._disarm("landed")
+                if self.mode == Mode.MISSION:
+                    self.mission.stage = MissionStage.DONE
+            return
+        # LIFTOFF and FLYING: the cascade runs
+        sp = self.ctl.sp
+        flying = phase == Phase.FLYING
+        sp[C.SP_INTEGRATE] = 2.0 if flying else 1.0
+        if flying:
+            self._check_failsafes()
+        self._setpoint(dt)
+        if phase == Phase.LIFTOFF and self.height() > 0.4:
+            self._set_phase(Phase.FLYING)
+            self.event("takeoff")
+        self.ctl.step_from_state(est.x, self.gyro, dt, c)
+        if flying and self._landing():
+            self._detect_touchdown(dt)
+
+    def _detect_touchdown(self, dt: float) -> None:
+        """Ground contact: descent commanded, no descent measured, thrust well below hover for 0.5 s."""
+        vd = float(self.est.vel[2])
+        col0 = self.ctl.col0
+        thrust_frac = (col0 - self.controls[2]) / (col0 - self.col_hover)
+        if self.ctl.diag[C.DIAG_VD_SP] > 0.2 and abs(vd) < 0.15 and thrust_frac < 0.8:
+            self._land_timer += dt
         else:
-            target = self.item_ned(it)
-        if (
-            ms.need_takeoff
-            and ms.leg is None
-            and it.command in (M.NAV_WAYPOINT, M.NAV_LOITER_TIME, M.NAV_DELAY)
-        ):
-            # lifted off into a mission without a takeoff item: climb vertically first (PX4's mission
-            # takeoff) to the item's height, at least MIS_TAKEOFF_ALT
-            top = start.copy()
-            top[2] = min(target[2], self.home[2] - P["MIS_TAKEOFF_ALT"])
-            track = self._new_track(start, top, 10.0, v_up=P["MPC_TKO_SPEED"])
-            ms.leg = _Leg(seq=it.seq, track=track, yaw=yaw, acc_rad=0.5)
-            ms.stage = "takeoff"
-            self._event("mission_takeoff", str(it.seq))
+            self._land_timer = 0.0
+        if self._land_timer > 0.5:
+            self._land_timer = 0.0
+            self._set_phase(Phase.TOUCHDOWN)
+            self.event("touchdown")
+            self.say(6, "Landing detected")
+
+    def _setpoint(self, dt: float) -> None:
+        if self.failsafe in (Failsafe.GPS, Failsafe.EKF) and self.phase == Phase.FLYING:
+            # no trusted horizontal position: no position control; zero horizontal velocity on the
+            # estimate's velocity (level attitude; GPS velocity is gated apart from the position, and
+            # without a fix it is inertial), descent on the vertical estimate (barometer-aided),
+            # whatever the mode; touchdown then disarms. GPS loss descends slowly all the way, a
+            # diverged estimate as Land does (MPC_Z_VEL_MAX_DN above MPC_LAND_ALT1)
+            P = self.params
+            fast = self.failsafe == Failsafe.EKF and self.height() > P["MPC_LAND_ALT1"]
+            v = np.array([0.0, 0.0, P["MPC_Z_VEL_MAX_DN"] if fast else P["MPC_LAND_SPEED"]])
+            self.put(self.est.pos, v, self.hold_yaw, pos_xy=False, pos_z=False)
             return
-        if it.command == M.NAV_TAKEOFF:
-            ms.need_takeoff = False
-        hold, acc = 0.0, P["NAV_ACC_RAD"]
-        speed, v_up = (
-            ms.speed,
-            min(ms.climb if ms.climb != 1.0 else P["MPC_Z_VEL_MAX_UP"], P["MPC_Z_VEL_MAX_UP"]),
-        )
-        if it.command == M.NAV_TAKEOFF:
-            target[:2] = start[:2]
-            v_up = P["MPC_TKO_SPEED"] if ms.climb == 1.0 else ms.climb
-            acc = 0.5
-        elif it.command == M.NAV_WAYPOINT:
-            hold = max(0.0, it.params[0])
-            acc = it.params[1] if it.params[1] > 0 else acc
-        elif it.command in (M.NAV_LOITER_TIME, M.NAV_DELAY):
-            hold = max(0.0, it.params[0])
-        elif it.command == M.NAV_LAND:
-            target[2] = start[2]
-        d = target - start
-        if it.command == M.NAV_WAYPOINT and math.isfinite(it.params[3]):
-            yaw = math.radians(it.params[3])
-        elif math.hypot(d[0], d[1]) > 2.0:
-            yaw = math.atan2(d[1], d[0])
-        track = self._new_track(start, target, speed, v_up=v_up)
-        ms.leg = _Leg(seq=it.seq, track=track, yaw=yaw, hold=hold, acc_rad=acc)
-        ms.stage = "nav"
-        self._event("item_start", str(it.seq))
+        if self.phase == Phase.LIFTOFF:
+            # climb-rate ramp in ground contact: the vertical loop lifts the vehicle off
+            a_up = self.params["MPC_ACC_UP_MAX"]
+            self._liftoff_vd = max(-self.params["MPC_TKO_SPEED"], self._liftoff_vd - a_up * dt)
+            self.put(self.hold_point, np.array([0.0, 0.0, self._liftoff_vd]), self.hold_yaw, pos_z=False)
+            return
+        self.flight.setpoint(dt)

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from autopilot import control as C
 from autopilot.estimator import P0, V0
 from autopilot.modes import Mode
 
@@ -76,7 +77,7 @@ class FlightLog:
             % (
                 ap.t, int(ap.mode), int(ap.armed), int(ap.phase), ms.current, ap.stage_code(),
                 *x[P0 : P0 + 3], *x[V0 : V0 + 3], phi, theta, psi,
-                *ap.ref_pos.tolist(), *ap.ref_vel.tolist(), float(ap.ctl.sp[6]),
+                *ap.ref_pos.tolist(), *ap.ref_vel.tolist(), float(ap.ctl.sp[C.SP_PSI]),
                 *ap.controls.tolist(),
                 *lg,
                 *self.truth.tolist(),

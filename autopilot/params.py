@@ -23,6 +23,12 @@ class Param:
     hi: float
     unit: str
     doc: str
+    integer: bool = False  # INT32 where PX4 has an integer parameter (else REAL32)
+
+
+def Int(name: str, default: int, lo: int, hi: int, unit: str, doc: str) -> Param:
+    """An integer parameter (MAV_PARAM_TYPE_INT32, as PX4 types it)."""
+    return Param(name, float(default), float(lo), float(hi), unit, doc, integer=True)
 
 
 TABLE: tuple[Param, ...] = (
@@ -87,9 +93,27 @@ TABLE: tuple[Param, ...] = (
     Param("COM_DISARM_LAND", 1.0, 0.0, 20.0, "s", "time on the ground after touchdown before disarming"),
     Param("COM_ARM_EKF_POS", 1.5, 0.1, 5.0, "m", "pre-arm: position standard deviation limit"),
     Param("COM_OF_LOSS_T", 1.0, 0.1, 60.0, "s", "offboard setpoint loss timeout (then Hold)"),
-    Param("COM_DL_LOSS_T", 10.0, 1.0, 300.0, "s", "GCS heartbeat loss timeout (then Hold)"),
+    Int("COM_DL_LOSS_T", 10, 5, 300, "s", "GCS heartbeat loss timeout (then Hold)"),
     Param("HELI_DLL_RTL_T", 10.0, 0.0, 300.0, "s", "Hold time after a GCS link loss before RTL"),
-    Param("COM_POS_FS_DELAY", 1.0, 0.2, 10.0, "s", "GPS fix loss timeout (then level and descend)"),
+    Int("COM_POS_FS_DELAY", 1, 1, 100, "s", "GPS fix loss timeout (then level and descend)"),
+    Param("COM_RC_LOSS_T", 0.5, 0.0, 35.0, "s", "manual control (sticks) loss timeout: then centred"),
+    # --- stick modes (Position, Altitude) and offboard thrust -----------------------------------
+    Param("MPC_VEL_MANUAL", 5.0, 1.0, 20.0, "m/s", "horizontal speed at full stick in Position mode"),
+    Param("MPC_HOLD_DZ", 0.1, 0.0, 0.5, "1", "stick dead zone around centre"),
+    Param("MPC_THR_HOVER", 0.5, 0.1, 0.8, "1", "offboard thrust that hovers (SET_ATTITUDE_TARGET)"),
+    # --- geofence (PX4 GF_*): breach action 0 none, 1 warning, 2 Hold, 3 RTL, 5 Land ----------
+    Int("GF_ACTION", 2, 0, 5, "", "geofence breach action"),
+    Param("GF_MAX_HOR_DIST", 0.0, 0.0, 10000.0, "m", "maximum horizontal distance from home (0: off)"),
+    Param("GF_MAX_VER_DIST", 0.0, 0.0, 1000.0, "m", "maximum height above home (0: off)"),
+    # --- follow target (PX4 FLW_TGT_*) -----------------------------------------------------------
+    Param("FLW_TGT_HT", 8.0, 1.0, 100.0, "m", "follow height"),
+    Param("FLW_TGT_DST", 8.0, 1.0, 100.0, "m", "follow distance from the target"),
+    Param("FLW_TGT_FA", 180.0, -180.0, 180.0, "deg", "follow angle from the target's course (0 behind)"),
+    Int("FLW_TGT_ALT_M", 0, 0, 2, "", "follow altitude: 0 height above home, 2 above the target's"),
+    Param("FLW_TGT_RS", 0.1, 0.0, 1.0, "s", "target position smoothing time constant"),
+    Param("FLW_TGT_MAX_VEL", 5.0, 0.0, 20.0, "m/s", "follow speed limit"),
+    # --- system ------------------------------------------------------------------------------------
+    Int("SYS_FAILURE_EN", 0, 0, 1, "", "failure injection (MAV_CMD_INJECT_FAILURE) enabled"),
     # --- estimator divergence (then Land without horizontal position control) -------------------
     Param(
         "HELI_EKF_REJ_T",
@@ -133,7 +157,9 @@ class ParamTable:
             raise ParamError(f"unknown parameter {name!r}")
         p = BY_NAME[name]
         if not math.isfinite(value) or not p.lo <= value <= p.hi:
-            raise ParamError(f"{name} = {value} outside [{p.lo}, {p.hi}] {p.unit}")
+            raise ParamError(f"{name} = {value:g} outside [{p.lo:g}, {p.hi:g}] {p.unit}")
+        if p.integer and value != int(value):
+            raise ParamError(f"{name} = {value:g} is not an integer")
         self.values[INDEX[name]] = float(value)
         self._by_name[name] = float(value)
         self.version += 1

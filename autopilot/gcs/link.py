@@ -1,0 +1,283 @@
+"""The GCS link over UDP: the socket, the per-frame poll, the dispatch of what ground stations send.
+
+Binds to loopback (``127.0.0.1:18570 + instance`` by default, PX4's SITL GCS port), sends to
+``127.0.0.1:14550`` (ground stations) and ``127.0.0.1:14540`` (APIs) and to whoever has talked to it,
+so several ground stations are served at once. System id 1, component id 1 (the autopilot),
+MAV_TYPE_HELICOPTER, MAV_AUTOPILOT_PX4. Telemetry rates are in simulated time: the link is polled
+once per sensor frame with the simulated time; what it sends follows the flight at any simulation
+speed (the wall clock bounds only the optional heartbeat synchronisation wait, ``sync``).
+
+The data link counts as PX4's does (``mavlink_receiver``, ``handle_message_heartbeat``; commander's
+data-link check against ``COM_DL_LOSS_T``): a HEARTBEAT whose type is MAV_TYPE_GCS, from any system,
+keeps the GCS link alive; heartbeats of other types (a companion computer, a camera) do not.
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ["MAVLINK20"] = "1"
+os.environ.setdefault("MAVLINK_DIALECT", "common")
+
+import math
+import select
+import socket
+import time
+from collections import Counter
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from autopilot.core import Autopilot
+from autopilot.gcs import commands, logs, missions, params, setpoints, streams
+from autopilot.mavframe import Framer
+from autopilot.ulog import ULogBuffer
+
+SYSID, COMPID = 1, 1
+# a GCS link is lost after COM_DL_LOSS_T of simulated time AND this many wall seconds without a GCS
+# heartbeat: ground stations beat at 1 Hz of wall time, which is far apart in simulated time at --speed max
+LINK_LOSS_WALL_S = 3.0
+# work per sensor frame, so that a flood from ground stations cannot stall the lockstep loop: at most
+# DATAGRAM_BUDGET datagrams read per frame (the rest wait in the socket buffer; beyond it the kernel drops
+# them), a requested parameter list streamed a value a frame (``params``)
+DATAGRAM_BUDGET = 16
+# what each received message type is handed to (HEARTBEAT and TIMESYNC are handled here)
+HANDLERS = {
+    **commands.HANDLERS_BY_TYPE,
+    **missions.HANDLERS,
+    **params.HANDLERS,
+    **setpoints.HANDLERS,
+    **logs.HANDLERS,
+}
+
+
+class GcsLink:
+    """MAVLink over UDP between the autopilot and ground stations; ``poll`` once per sensor frame."""
+
+    def __init__(
+        self, ap: Autopilot, bind: tuple[str, int] = ("127.0.0.1", 18570),
+        targets: tuple[tuple[str, int], ...] = (("127.0.0.1", 14550),), sync: bool = False,
+        sync_timeout: float = 2.0, signing_key: bytes | None = None,
+    ) -> None:  # fmt: skip
+        self.ap = ap
+        self.sync = sync
+        self.sync_timeout = sync_timeout
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(bind)
+        self.sock.setblocking(False)
+        # asked every sensor frame whether a datagram waits: a poll answers without raising, where an
+        # empty non-blocking recvfrom raises BlockingIOError (twice the cost)
+        self._poller = select.poll()
+        self._poller.register(self.sock, select.POLLIN)
+        self.targets: list[tuple[str, int]] = list(targets)
+        self.mav = mavlink.MAVLink(None, srcSystem=SYSID, srcComponent=COMPID)
+        self.mav.robust_parsing = True
+        self.key = signing_key
+        self.rejected = 0  # GCS messages ignored: unsigned or wrongly signed (with a key configured)
+        self.datagrams = 0
+        self.bad = 0  # malformed bytes and bad CRCs, as the parser reports them
+        self.received = 0
+        self.deferred = 0  # polls that left datagrams waiting (the budget was used up)
+        self.heartbeats: Counter[tuple[int, int, int]] = Counter()  # (sysid, compid, MAV_TYPE) seen
+        if signing_key is not None:
+            if len(signing_key) != 32:
+                raise ValueError("the MAVLink 2 signing key must be 32 bytes (64 hex digits)")
+            self.mav.signing.secret_key = signing_key
+            self.mav.signing.sign_outgoing = True
+            # MAVLink 2 signing timestamps: 10 us units since 2015-01-01 (a wall-clock reading, as the
+            # protocol asks, so a restarted autopilot never repeats one)
+            self.mav.signing.timestamp = int((time.time() - 1420070400) * 1e5)
+        self._parsers: dict[tuple[str, int], mavlink.MAVLink] = {}
+        self.period = {name: per for name, (_, per, _) in streams.STREAMS.items()}
+        self._send_stream = {name: fn for name, (_, _, fn) in streams.STREAMS.items()}
+        self._due = dict.fromkeys(streams.STREAMS, 0.0)
+        self._next_due = 0.0  # the earliest of the due times (simulated s)
+        self.after_ack: list[str] = []
+        self._gcs_beat: tuple[float, float] | None = None  # (simulated, wall) time of the last GCS beat
+        self.gps_raw = None  # the last HIL_GPS (fix, accuracy, satellites) for GPS_RAW_INT
+        self.sensor = None  # the last HIL_SENSOR, for HIGHRES_IMU
+        self.upload: dict | None = None
+        self.log = ULogBuffer()
+        self.log_send: dict | None = None
+        self._last_current = -1
+        # where answers go: the sender of the message being handled (None: every station)
+        self.reply_to: tuple[str, int] | None = None
+        self.param_next: int | None = None  # the next index of the parameter list being streamed
+        self.param_to: set[tuple[str, int]] = set()  # the stations it streams to
+        self.param_then: set[tuple[str, int]] = set()  # stations that asked meanwhile: one more pass
+
+    @property
+    def port(self) -> int:
+        return self.sock.getsockname()[1]
+
+    # --- sending -----------------------------------------------------------------------------------
+    def send(self, msg) -> None:
+        """To every ground station; while a message is handled, to its sender only (the answer)."""
+        self._send_bytes(msg.pack(self.mav))
+
+    def send_fields(self, framer: Framer, *fields) -> None:
+        """:meth:`send` of a message given by its fields: framed directly (the same bytes as pymavlink's)
+        on an unsigned link, packed by pymavlink when signing."""
+        if self.mav.signing.sign_outgoing:
+            self.send(framer.message(*fields))
+        else:
+            self._send_bytes(framer.pack(self.mav, *fields))
+
+    def _send_bytes(self, buf: bytes) -> None:
+        """One framed message out; the link's sequence number then counts on (packing only reads it,
+        and ground stations count the gaps as lost packets)."""
+        mav = self.mav
+        mav.seq = (mav.seq + 1) % 256
+        for addr in (self.reply_to,) if self.reply_to is not None else self.targets:
+            try:
+                self.sock.sendto(buf, addr)
+            except OSError:
+                pass
+
+    def statustext(self, severity: int, text: str) -> None:
+        self.send(self.mav.statustext_encode(severity, text.encode()[:50], 0, 0))
+
+    def stream_now(self, name: str) -> None:
+        """Send one message of a stream now (a request, or a change that should not wait)."""
+        self._send_stream[name](self)
+
+    def set_period(self, name: str, period: float) -> None:
+        """A stream's period [s of simulated time] (0: off); the first message goes out now."""
+        self.period[name] = period
+        self._due[name] = self.ap.t
+        self._next_due = min(self._next_due, self.ap.t)
+
+    # --- the per-frame poll ------------------------------------------------------------------------
+    def _receive(self) -> int:
+        """Handle the datagrams waiting on the socket, at most DATAGRAM_BUDGET; returns the number of
+        GCS heartbeats seen."""
+        beats = 0
+        if not self._poller.poll(0):
+            return beats
+        for n in range(DATAGRAM_BUDGET + 1):
+            if n == DATAGRAM_BUDGET:
+                self.deferred += 1
+                break
+            try:
+                data, addr = self.sock.recvfrom(65536)
+            except (BlockingIOError, InterruptedError, TimeoutError):
+                break
+            except OSError:
+                break
+            self.datagrams += 1
+            if addr not in self.targets:
+                self.targets.append(addr)
+            parser = self._parsers.get(addr)
+            if parser is None:
+                parser = mavlink.MAVLink(None, srcSystem=SYSID, srcComponent=COMPID)
+                parser.robust_parsing = True
+                if self.key is not None:
+                    parser.signing.secret_key = self.key
+                    parser.signing.allow_unsigned_callback = lambda mav, msg_id: False
+                self._parsers[addr] = parser
+            try:
+                msgs = parser.parse_buffer(data) or []
+            except mavlink.MAVError:
+                msgs = []
+            for m in msgs:
+                kind = m.get_type()
+                if kind == "BAD_DATA":
+                    if self.key is not None and "signature" in str(getattr(m, "reason", "")):
+                        self.rejected += 1
+                    else:
+                        self.bad += 1
+                    continue
+                self.received += 1
+                if kind == "HEARTBEAT":
+                    self.heartbeats[(m.get_srcSystem(), m.get_srcComponent(), m.type)] += 1
+                    if m.type == mavlink.MAV_TYPE_GCS:  # the heartbeats PX4 counts for the data link
+                        beats += 1
+                        self._gcs_beat = (self.ap.t, time.monotonic())
+                        self.ap.gcs_link(lost=False)
+                    continue
+                self.reply_to = addr
+                try:
+                    self._handle(kind, m)
+                except Exception as exc:  # a bad GCS message must never stop the flight
+                    self.bad += 1
+                    self.statustext(3, f"bad message {kind}: {exc}"[:50])
+                finally:
+                    self.reply_to = None
+        return beats
+
+    def _handle(self, kind: str, m) -> None:
+        if kind == "TIMESYNC":
+            if m.tc1 == 0:  # a request: answer with our clock (simulated time) [ns]
+                self.send(self.mav.timesync_encode(int(self.ap.t * 1e9), m.ts1))
+            return
+        handler = HANDLERS.get(kind)
+        if handler is None:
+            return
+        ts = getattr(m, "target_system", 0)
+        tc = getattr(m, "target_component", 0)
+        if ts in (0, SYSID) and tc in (0, COMPID):
+            handler(self, m)
+
+    def _flush(self) -> None:
+        """Send what the autopilot has queued: reached items, mission progress, status texts."""
+        ap = self.ap
+        while ap.reached:
+            self.send(self.mav.mission_item_reached_encode(ap.reached.popleft()))
+        if ap.mission.current != self._last_current:
+            self._last_current = ap.mission.current
+            streams.mission_current(self)
+        while ap.status:
+            sev, text = ap.status.popleft()
+            self.statustext(sev, text)
+
+    def poll(self) -> None:
+        """Read whatever arrived, act on it, send the telemetry now due (simulated time).
+
+        With ``sync`` set, every heartbeat this side sends waits (up to ``sync_timeout`` wall seconds)
+        for a ground-station heartbeat, handling whatever the station sends meanwhile: a script's
+        commands then take effect at the same simulated time on every run.
+        """
+        self._receive()
+        ap = self.ap
+        t = ap.t
+        beat = False
+        if t >= self._next_due:
+            nxt = math.inf
+            due = self._due
+            for name, period in self.period.items():
+                if period <= 0:
+                    continue
+                if t >= due[name]:
+                    due[name] = t + period
+                    self._send_stream[name](self)
+                    beat = beat or name == "heartbeat"
+                nxt = min(nxt, due[name])
+            self._next_due = nxt
+            self.log.record(ap)
+        hb = self._gcs_beat
+        if hb is not None and not ap.gcs_lost and t - hb[0] > ap.params["COM_DL_LOSS_T"]:
+            if time.monotonic() - hb[1] > LINK_LOSS_WALL_S:
+                ap.gcs_link(lost=True)
+        if self.param_next is not None:
+            params.stream(self)
+        if self.log_send is not None:
+            logs.stream(self)
+        if ap.reached or ap.status or ap.mission.current != self._last_current:  # (most frames: nothing)
+            self._flush()
+        if beat and self.sync:
+            self._wait_for_gcs()
+        if self.upload is not None:
+            missions.watch_upload(self)
+
+    def _wait_for_gcs(self) -> None:
+        end = time.monotonic() + self.sync_timeout
+        while True:
+            left = end - time.monotonic()
+            if left <= 0:
+                return
+            r, _, _ = select.select([self.sock], [], [], left)
+            if not r:
+                return
+            got = self._receive()
+            self._flush()
+            if got:
+                return

@@ -34,6 +34,7 @@ ACCEPTED, TEMPORARILY_REJECTED, DENIED, UNSUPPORTED, FAILED = 0, 1, 2, 3, 4
 FORCE_MAGIC = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2: force
 ALONG_CRUISE = 0.2  # weight of the along-track position error at cruise speed
 FENCE_CHECK_FRAMES = 25  # the geofence is checked every 25 frames (0.1 s at 250 Hz)
+GPOS_HYSTERESIS_S = 1.0  # [s] a valid global position stays valid through a shorter lapse
 GROUND_WAIT_S = 10.0  # armed with the rotor at speed and nothing to fly: disarm (PX4 COM_DISARM_PRFLT)
 
 Offboard = Setpoint  # the name the links used before the modes had their own modules
@@ -108,6 +109,8 @@ class Autopilot:
         self.failsafe = Failsafe.NONE
         self._failsafe_t = 0.0
         self._fence_out = False
+        self._gpos_valid = False
+        self._gpos_bad_t: float | None = None
         # GPS innovation monitor: the simulated time of the first of an unbroken run of fixes each of
         # which had a component rejected by the estimator's gate (None: the last fix passed)
         self._gps_rej_since: float | None = None
@@ -206,7 +209,7 @@ class Autopilot:
             st["mag"] = t
         self.gyro = gyro
         self.accel = accel
-        if self.home is None and self.frames % 25 == 0 and self.global_position_ok():
+        if self.home is None and self.frames % 25 == 0 and self.global_position_valid():
             self.home = est.pos.copy()  # as PX4: home where the global position first became valid
         self._decide(dt)
         return self.controls
@@ -267,8 +270,23 @@ class Autopilot:
     # health: one story for the SYS_STATUS bits, is_armable and arming
     # ------------------------------------------------------------------------------------------------
     def global_position_ok(self) -> str:
-        """ "" while the estimator's global position is valid (as PX4: position known, settled, with
-        GPS, within COM_ARM_EKF_POS, not diverged), else why not. The GPS health bit, home, pre-arm."""
+        """Empty while the estimator's global position is valid (as PX4: position known, settled, with
+        GPS, within COM_ARM_EKF_POS, not diverged), else why not: the GPS health bit, home and pre-arm
+        read it. Once valid it stays valid through a lapse shorter than GPOS_HYSTERESIS_S (one
+        rejected fix), so the bits do not flicker."""
+        why = self._global_position_check()
+        if not why:
+            self._gpos_valid, self._gpos_bad_t = True, None
+            return ""
+        if self._gpos_valid:
+            if self._gpos_bad_t is None:
+                self._gpos_bad_t = self.t
+            if self.t - self._gpos_bad_t < GPOS_HYSTERESIS_S:
+                return ""
+            self._gpos_valid = False
+        return why
+
+    def _global_position_check(self) -> str:
         ok, why = self.est.converged()
         if not ok:
             return why

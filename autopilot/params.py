@@ -93,7 +93,7 @@ TABLE: tuple[Param, ...] = (
     Param("COM_DISARM_LAND", 1.0, 0.0, 20.0, "s", "time on the ground after touchdown before disarming"),
     Param("COM_ARM_EKF_POS", 1.5, 0.1, 5.0, "m", "pre-arm: position standard deviation limit"),
     Param("COM_OF_LOSS_T", 1.0, 0.1, 60.0, "s", "offboard setpoint loss timeout (then Hold)"),
-    Int("COM_DL_LOSS_T", 10, 5, 300, "s", "GCS heartbeat loss timeout (then Hold)"),
+    Int("COM_DL_LOSS_T", 10, 1, 300, "s", "GCS heartbeat loss timeout (then Hold)"),
     Param("HELI_DLL_RTL_T", 10.0, 0.0, 300.0, "s", "Hold time after a GCS link loss before RTL"),
     Int("COM_POS_FS_DELAY", 1, 1, 100, "s", "GPS fix loss timeout (then level and descend)"),
     Param("COM_RC_LOSS_T", 0.5, 0.0, 35.0, "s", "manual control (sticks) loss timeout: then centred"),
@@ -108,7 +108,7 @@ TABLE: tuple[Param, ...] = (
     # --- follow target (PX4 FLW_TGT_*) -----------------------------------------------------------
     Param("FLW_TGT_HT", 8.0, 1.0, 100.0, "m", "follow height"),
     Param("FLW_TGT_DST", 8.0, 1.0, 100.0, "m", "follow distance from the target"),
-    Param("FLW_TGT_FA", 180.0, -180.0, 180.0, "deg", "follow angle from the target's course (0 behind)"),
+    Param("FLW_TGT_FA", 180.0, -180.0, 180.0, "deg", "follow angle from the target's course (180 behind)"),
     Int("FLW_TGT_ALT_M", 0, 0, 2, "", "follow altitude: 0 height above home, 2 above the target's"),
     Param("FLW_TGT_RS", 0.1, 0.0, 1.0, "s", "target position smoothing time constant"),
     Param("FLW_TGT_MAX_VEL", 5.0, 0.0, 20.0, "m/s", "follow speed limit"),

@@ -5,6 +5,7 @@ STATUSTEXT. (Offboard setpoint loss -> Hold: tests/test_autopilot_gcs.py.)"""
 from __future__ import annotations
 
 import math
+import struct
 import sys
 from pathlib import Path
 
@@ -42,9 +43,13 @@ class Station(Client):
         return self.pump(lambda m: m.get_type() == "STATUSTEXT" and part in m.text, timeout)
 
     def set_param(self, name: str, value: float) -> None:
+        """PARAM_SET as REAL32 (as MAVProxy sends it); the echo read by its type (INT32 bytewise)."""
         self.send(self.mav.param_set_encode(1, 1, name.encode(), value, mavlink.MAV_PARAM_TYPE_REAL32))
         got = self.pump(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == name, 5.0)
-        assert got.param_value == value
+        echo = got.param_value
+        if got.param_type == mavlink.MAV_PARAM_TYPE_INT32:
+            echo = struct.unpack("<i", struct.pack("<f", echo))[0]
+        assert echo == value
 
     def take_off(self) -> None:
         """NAV_TAKEOFF (arms once the pre-arm checks pass), then wait for Hold at the takeoff height."""

@@ -40,6 +40,7 @@ LINK_LOSS_WALL_S = 3.0
 # DATAGRAM_BUDGET datagrams read per frame (the rest wait in the socket buffer; beyond it the kernel drops
 # them), a requested parameter list streamed a value a frame (``params``)
 DATAGRAM_BUDGET = 16
+FAST_PERIOD = 0.05  # [s] streams faster than this keep their rate against the frame period
 # what each received message type is handed to (HEARTBEAT and TIMESYNC are handled here)
 HANDLERS = {
     **commands.HANDLERS_BY_TYPE,
@@ -247,7 +248,9 @@ class GcsLink:
                 if period <= 0:
                     continue
                 if t >= due[name]:
-                    due[name] = t + period
+                    # the next one a period on; a fast stream (a period near the frame's) from its due
+                    # time, so that its rate holds between the frames
+                    due[name] = t + period if period >= FAST_PERIOD else max(due[name] + period, t)
                     self._send_stream[name](self)
                     beat = beat or name == "heartbeat"
                 nxt = min(nxt, due[name])

@@ -1,8 +1,8 @@
 """Follow target (PX4 AUTO.FOLLOW_TARGET): follow FOLLOW_TARGET positions at a distance and height.
 
 The vehicle keeps FLW_TGT_DST [m] from the target, at the angle FLW_TGT_FA [deg] from the target's
-course (0 behind, 90 to its right, as PX4 counts it), at FLW_TGT_HT [m] above home (FLW_TGT_ALT_M 0)
-or above the target's own altitude (FLW_TGT_ALT_M 2: its GPS altitude), never lower than
+course (0 in front, 90 to its right, 180 behind: PX4's convention and default), at FLW_TGT_HT [m]
+above home (FLW_TGT_ALT_M 0) or above the target's own altitude (FLW_TGT_ALT_M 2: its GPS altitude), never lower than
 FOLLOW_MIN_HEIGHT above home; the target's position is smoothed with the time constant
 FLW_TGT_RS [s] and predicted with its velocity, and the vehicle's speed is limited to FLW_TGT_MAX_VEL.
 Without a target message for 2 s it holds where it is.
@@ -50,7 +50,7 @@ class Follow(FlightMode):
             self.filtered += (pos - self.filtered) * k
         if math.hypot(tg.vel[0], tg.vel[1]) > 0.5:
             self.course = math.atan2(tg.vel[1], tg.vel[0])
-        bearing = self.course + math.pi + math.radians(P["FLW_TGT_FA"])
+        bearing = self.course + math.radians(P["FLW_TGT_FA"])
         want = self.filtered.copy()
         want[0] += P["FLW_TGT_DST"] * math.cos(bearing)
         want[1] += P["FLW_TGT_DST"] * math.sin(bearing)

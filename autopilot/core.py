@@ -491,6 +491,8 @@ class Autopilot:
         """MANUAL_CONTROL sticks: x forward, y right, r yaw (-1..1), z throttle (0..1); flown in the
         stick modes once the rotor is at speed, kept during the run-up."""
         self.sticks = (x, y, z, r, self.t)
+        if self.mode in (Mode.POSCTL, Mode.ALTCTL):
+            self.flight.new_sticks()
 
     def inject_failure(self, unit: str, off: bool) -> tuple[int, str]:
         """SYS_FAILURE_EN failure injection: ``unit`` ("gps", "mag", "baro") off, or back (off False)."""
@@ -650,12 +652,16 @@ class Autopilot:
         if yaw is None and yaw_rate is None:
             yaw = self.offboard.yaw if self.offboard.yaw is not None else self.est.euler()[2]
         self.offboard = Setpoint(pos=pos, vel=vel, yaw=yaw, yaw_rate=yaw_rate, t=self.t)
+        if self.mode == Mode.OFFBOARD:
+            self.flight.new_setpoint(self.offboard)
 
     def offboard_attitude(
         self, roll: float, pitch: float, yaw: float, thrust: float, yaw_rate: float | None
     ) -> None:
         """An offboard attitude [rad] and thrust (0..1, MPC_THR_HOVER hovers) setpoint."""
         self.offboard = Setpoint(attitude=(roll, pitch, yaw), thrust=thrust, yaw_rate=yaw_rate, t=self.t)
+        if self.mode == Mode.OFFBOARD:
+            self.flight.new_setpoint(self.offboard)
 
     def thrust_collective(self, thrust: float) -> float:
         """The collective for a thrust fraction: MPC_THR_HOVER gives the hover collective, 0 none."""

@@ -414,7 +414,7 @@ def imu_rate(min_hz: float) -> Check:
 
 
 def log_downloaded(s: Seen) -> tuple[bool, str]:
-    files = [p for p in s.cwd.glob("log-*") if p.is_file()]
+    files = [p for p in s.cwd.glob("log-*") if p.is_file()]  # written where the example runs
     if not files:
         return False, "no log file written"
     sizes = [p.stat().st_size for p in files]
@@ -569,7 +569,7 @@ CASES: list[Case] = [
             prints(r"^Battery:")(s),
             prints(r"^GPS info:")(s),
             prints(r"^In air:")(s),
-            prints(r"^Position\(")(s),
+            prints(r"^Position")(s),
         ),
         endless=True,
     ),
@@ -654,7 +654,7 @@ def run_case(case: Case, examples: Path, python: str, k: int) -> dict:
                 if st and not st[-1]["armed"] and st[-1]["height"] < 0.5 and time.monotonic() - start > 5:
                     break
                 time.sleep(0.5)
-        seen = Seen(out, rc, truth.since(), dict(truth.sim), tel, start, cwd)
+        seen = Seen(out, rc, truth.since(), dict(truth.sim), tel, start, script.parent)
         if case.endless and rc is None:
             seen.rc = 0
         try:

@@ -2,9 +2,10 @@
 
 The vehicle keeps FLW_TGT_DST [m] from the target, at the angle FLW_TGT_FA [deg] from the target's
 course (0 in front, 90 to its right, 180 behind: PX4's convention and default), at FLW_TGT_HT [m]
-above home (FLW_TGT_ALT_M 0) or above the target's own altitude (FLW_TGT_ALT_M 2: its GPS altitude), never lower than
-FOLLOW_MIN_HEIGHT above home; the target's position is smoothed with the time constant
-FLW_TGT_RS [s] and predicted with its velocity, and the vehicle's speed is limited to FLW_TGT_MAX_VEL.
+above home (FLW_TGT_ALT_M 0) or above the target's own altitude (FLW_TGT_ALT_M 2: its GPS
+altitude), never lower than FOLLOW_MIN_HEIGHT above home; the target's position is smoothed with
+the time constant FLW_TGT_RS [s] and predicted with its velocity, and the vehicle's speed is limited
+to FLW_TGT_MAX_VEL.
 Without a target message for 2 s it holds where it is.
 """
 

@@ -5,7 +5,8 @@ hold: in Position the vehicle brakes and holds the point, in Altitude it holds t
 horizontal velocity decay. Out of the dead zone x, y command a horizontal velocity in the heading frame
 (up to MPC_VEL_MANUAL), z a climb or descent (up to MPC_Z_VEL_MAX_UP / _DN) and r a yaw rate (up to
 MC_YAWRATE_MAX). On the ground, throttle above centre lifts off (PX4's stick takeoff). Without sticks
-for COM_RC_LOSS_T the mode holds as with centred sticks.
+for COM_RC_LOSS_T the mode holds as with centred sticks. A throttle above centre during the rotor
+run-up is remembered and lifts off once the rotor is at speed.
 """
 
 from __future__ import annotations
@@ -14,7 +15,15 @@ import math
 
 import numpy as np
 
-from autopilot.modes.base import FLAG_MANUAL, FLAG_STABILIZE, MAIN_ALTCTL, MAIN_POSCTL, FlightMode, register
+from autopilot.modes.base import (
+    FLAG_MANUAL,
+    FLAG_STABILIZE,
+    MAIN_ALTCTL,
+    MAIN_POSCTL,
+    ON_GROUND,
+    FlightMode,
+    register,
+)
 
 
 class Sticks(FlightMode):
@@ -25,6 +34,7 @@ class Sticks(FlightMode):
         super().__init__(ap)
         self.yaw = 0.0
         self.was_moving = False
+        self.asked_up = False
 
     def enter(self, previous) -> None:
         self.ap.brake_point()
@@ -44,7 +54,15 @@ class Sticks(FlightMode):
         return shape(st[0]), shape(st[1]), shape(2.0 * st[2] - 1.0), shape(st[3])
 
     def wants_flight(self) -> bool:
-        return self._sticks()[2] > 0.0
+        up = self._sticks()[2] > 0.0 or self.asked_up
+        self.asked_up = False
+        return up
+
+    def new_sticks(self) -> None:
+        """Sticks arrived: a throttle above centre during the run-up is remembered (a takeoff request)."""
+        ap = self.ap
+        if ap.phase in ON_GROUND and ap.armed and self._sticks()[2] > 0.0:
+            self.asked_up = True
 
     def setpoint(self, dt: float) -> None:
         ap = self.ap

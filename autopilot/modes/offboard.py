@@ -1,5 +1,12 @@
 """Offboard (PX4 OFFBOARD): position, velocity, yaw and yaw-rate setpoints (SET_POSITION_TARGET_*),
-or attitude and thrust (SET_ATTITUDE_TARGET), streamed by the ground station; Hold when they stop."""
+or attitude and thrust (SET_ATTITUDE_TARGET), streamed by the ground station; Hold when they stop.
+
+On the ground, as in PX4, the vehicle lifts off when the setpoint asks to go up (a position 0.2 m
+above, a climb faster than 0.3 m/s, thrust). A setpoint that asked to go up during the rotor run-up is
+a takeoff request too: it is remembered and flown once the rotor is at speed; if the setpoint by then
+no longer climbs (a script that timed its climb for a quick spool-up), the vehicle first climbs to
+MIS_TAKEOFF_ALT over the lift-off point (reported as TAKEOFF) and then follows the setpoints.
+"""
 
 from __future__ import annotations
 
@@ -8,7 +15,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from autopilot.modes.base import FLAG_GUIDED, FLAG_STABILIZE, MAIN_OFFBOARD, FlightMode, register
+from autopilot import mission as M
+from autopilot.modes.base import FLAG_GUIDED, FLAG_STABILIZE, MAIN_OFFBOARD, ON_GROUND, FlightMode, register
+from autopilot.modes.takeoff import climb
 
 
 @dataclass
@@ -33,6 +42,9 @@ class Offboard(FlightMode):
     def __init__(self, ap) -> None:
         super().__init__(ap)
         self.yaw = 0.0  # the heading a yaw-rate setpoint integrates
+        self.asked_up = False  # a setpoint asked to go up during the run-up
+        self.climb_first = False  # lifting off on that request: climb to MIS_TAKEOFF_ALT first
+        self.track: M.Track | None = None
 
     def allowed(self) -> str:
         ap = self.ap
@@ -40,15 +52,33 @@ class Offboard(FlightMode):
 
     def enter(self, previous) -> None:
         self.yaw = self.ap.est.euler()[2]
+        self.asked_up = self.climb_first = False
+        self.track = None
 
-    def wants_flight(self) -> bool:
-        """As PX4: lift off when the setpoint asks to go up (a position above, a climb, thrust)."""
-        ap, sp = self.ap, self.ap.offboard
+    def asks_up(self, sp: Setpoint) -> bool:
+        """As PX4's takeoff check: a position above, a climb, or thrust to lift off."""
+        ap = self.ap
         if sp.attitude is not None:
             return sp.thrust > 0.5 * ap.params["MPC_THR_HOVER"]
         if sp.pos is not None and sp.pos[2] < ap.est.pos[2] - 0.2:
             return True
         return sp.vel is not None and sp.pos is None and sp.vel[2] < -0.3
+
+    def new_setpoint(self, sp: Setpoint) -> None:
+        """A setpoint arrived: remember a request to go up made during the run-up."""
+        if self.ap.phase in ON_GROUND and self.ap.armed and self.asks_up(sp):
+            self.asked_up = True
+
+    def wants_flight(self) -> bool:
+        up = self.asks_up(self.ap.offboard)
+        if up or self.asked_up:
+            self.climb_first = not up and self.ap.offboard.attitude is None
+            self.asked_up = False
+            return True
+        return False
+
+    def taking_off(self) -> bool:
+        return self.climb_first
 
     def setpoint(self, dt: float) -> None:
         ap = self.ap
@@ -57,6 +87,11 @@ class Offboard(FlightMode):
             ap.say(4, "Offboard setpoint lost: Hold")
             ap.switch("HOLD")
             ap.put(ap.hold_point, ap.zero3, ap.hold_yaw)
+            return
+        if self.climb_first:
+            if climb(ap, self, ap.params["MIS_TAKEOFF_ALT"], dt):
+                self.climb_first, self.track = False, None
+                ap.event("takeoff_done")
             return
         rate = 0.0
         if sp.yaw_rate is not None:  # the heading turns at the rate; the heading loop follows it

@@ -211,6 +211,9 @@ class Autopilot:
         self.accel = accel
         if self.home is None and self.frames % 25 == 0 and self.global_position_valid():
             self.home = est.pos.copy()  # as PX4: home where the global position first became valid
+            self.event("home_set")
+            if not self.prearm():
+                self.say(6, "Ready for takeoff!")  # as PX4 says it when the checks first pass
         self._decide(dt)
         return self.controls
 

@@ -6,7 +6,9 @@ above home (FLW_TGT_ALT_M 0) or above the target's own altitude (FLW_TGT_ALT_M 2
 altitude), never lower than FOLLOW_MIN_HEIGHT above home; the target's position is smoothed with
 the time constant FLW_TGT_RS [s] and predicted with its velocity, and the vehicle's speed is limited
 to FLW_TGT_MAX_VEL.
-Without a target message for 2 s it holds where it is.
+Without a target message for 2 s it holds where it is. As in PX4 the mode takes off by itself: on
+entry, on the ground too, it first climbs over where it is to within FOLLOW_CLIMB_BAND of the follow
+height, and only then moves horizontally.
 """
 
 from __future__ import annotations
@@ -20,12 +22,14 @@ from autopilot.modes.base import MAIN_AUTO, FlightMode, register
 SUB_FOLLOW_TARGET = 8
 FOLLOW_MIN_HEIGHT = 3.0  # [m] above home: a target below the vehicle's start is not followed into the ground
 TARGET_TIMEOUT = 2.0  # [s]
+FOLLOW_CLIMB_BAND = 3.0  # [m] below the follow height the vehicle climbs vertically first
 
 
 @register
 class Follow(FlightMode):
     name = "FOLLOW"
     main, sub = MAIN_AUTO, SUB_FOLLOW_TARGET
+    takes_off = True
 
     def __init__(self, ap) -> None:
         super().__init__(ap)
@@ -36,12 +40,24 @@ class Follow(FlightMode):
         self.filtered = None
         self.ap.brake_point()
 
+    def _height(self) -> float:
+        """The follow height above home [m] (FLW_TGT_ALT_M 2: above the target's altitude)."""
+        ap, tg = self.ap, self.ap.target
+        h = ap.params["FLW_TGT_HT"]
+        if int(ap.params["FLW_TGT_ALT_M"]) == 2 and tg is not None:
+            h += ap.home[2] - tg.pos[2]
+        return max(h, FOLLOW_MIN_HEIGHT)
+
     def setpoint(self, dt: float) -> None:
         ap = self.ap
         P = ap.params
         tg = ap.target
-        if tg is None or ap.t - tg.t > TARGET_TIMEOUT:
-            ap.put(ap.hold_point, ap.zero3, ap.hold_yaw)
+        height = self._height()
+        if ap.height() < height - FOLLOW_CLIMB_BAND or tg is None or ap.t - tg.t > TARGET_TIMEOUT:
+            climb = ap.hold_point.copy()  # over where it is, up to the follow height first
+            climb[2] = min(climb[2], ap.home[2] - height) if ap.height() < height else climb[2]
+            ap.hold_point = climb
+            ap.put(climb, ap.zero3, ap.hold_yaw)
             return
         pos = tg.pos + tg.vel * max(0.0, ap.t - tg.t)
         if self.filtered is None:
@@ -55,8 +71,7 @@ class Follow(FlightMode):
         want = self.filtered.copy()
         want[0] += P["FLW_TGT_DST"] * math.cos(bearing)
         want[1] += P["FLW_TGT_DST"] * math.sin(bearing)
-        height = P["FLW_TGT_HT"] + (ap.home[2] - tg.pos[2] if int(P["FLW_TGT_ALT_M"]) == 2 else 0.0)
-        want[2] = ap.home[2] - max(height, FOLLOW_MIN_HEIGHT)
+        want[2] = ap.home[2] - height
         d = self.filtered[:2] - ap.est.pos[:2]
         yaw = math.atan2(d[1], d[0]) if math.hypot(*d) > 1.0 else ap.hold_yaw
         ap.hold_point, ap.hold_yaw = want, yaw

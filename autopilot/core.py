@@ -278,6 +278,9 @@ class Autopilot:
         read it. Once valid it stays valid through a lapse shorter than GPOS_HYSTERESIS_S (one
         rejected fix), so the bits do not flicker."""
         why = self._global_position_check()
+        if why.startswith("estimate diverged"):  # no grace for a diverged estimate
+            self._gpos_valid = False
+            return why
         if not why:
             self._gpos_valid, self._gpos_bad_t = True, None
             return ""

@@ -34,6 +34,7 @@ ACCEPTED, TEMPORARILY_REJECTED, DENIED, UNSUPPORTED, FAILED = 0, 1, 2, 3, 4
 FORCE_MAGIC = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2: force
 ALONG_CRUISE = 0.2  # weight of the along-track position error at cruise speed
 FENCE_CHECK_FRAMES = 25  # the geofence is checked every 25 frames (0.1 s at 250 Hz)
+DIVERGENCE_CHECK_FRAMES = 5  # the estimate's divergence every 5 frames (20 ms; it builds up over seconds)
 GPOS_HYSTERESIS_S = 1.0  # [s] a valid global position stays valid through a shorter lapse
 GROUND_WAIT_S = 10.0  # armed with the rotor at speed and nothing to fly: disarm (PX4 COM_DISARM_PRFLT)
 
@@ -560,7 +561,7 @@ class Autopilot:
             self.switch(Mode.HOLD)
             if self.mode == Mode.HOLD:  # already in Hold: hold where the fix is now
                 self.hold_point = self.est.pos.copy()
-        if self.failsafe not in (Failsafe.GPS, Failsafe.EKF):
+        if self.frames % DIVERGENCE_CHECK_FRAMES == 0 and self.failsafe not in (Failsafe.GPS, Failsafe.EKF):
             why = self.divergence()
             if why:
                 self.failsafe = Failsafe.EKF

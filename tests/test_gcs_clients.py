@@ -144,8 +144,13 @@ def test_mavproxy_lists_and_sets_a_parameter_arms_takes_off_and_changes_mode(tru
         mp.expect(r"Received (\d+) parameters")
         assert int(mp.match.group(1)) == len(TABLE)
         mp.sendline("param set MIS_TAKEOFF_ALT 7")
-        mp.sendline("param show MIS_TAKEOFF_ALT")
-        mp.expect(r"MIS_TAKEOFF_ALT\s+7\.0")
+        for _ in range(30):  # shown from MAVProxy's cache: 7.0 once the vehicle's echo has come back
+            mp.sendline("param show MIS_TAKEOFF_ALT")
+            if mp.expect([r"MIS_TAKEOFF_ALT\s+7\.0", r"MIS_TAKEOFF_ALT\s+5\.0"], timeout=10) == 0:
+                break
+            time.sleep(1.0)
+        else:
+            raise AssertionError("MIS_TAKEOFF_ALT never became 7")
         # arm as soon as the pre-arm checks pass (the estimator converges in the first seconds)
         end = time.monotonic() + 60
         while True:

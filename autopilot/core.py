@@ -728,8 +728,8 @@ class Autopilot:
             sp[C.SP_AN] = sp[C.SP_AE] = 0.0
         else:
             sp[C.SP_AN], sp[C.SP_AE] = acc[0], acc[1]
-        sp[0:3] = pos
-        sp[3:6] = vel
+        sp[C.SP_PN : C.SP_PD + 1] = pos
+        sp[C.SP_VN : C.SP_VD + 1] = vel
         sp[C.SP_PSI] = yaw
         sp[C.SP_POS_XY] = 1.0 if pos_xy else 0.0
         sp[C.SP_POS_Z] = 1.0 if pos_z else 0.0

@@ -24,7 +24,27 @@ def test_custom_mode_words_are_px4s():
     assert int(Mode.OFFBOARD) == 393216
     assert decode(int(Mode.RTL)) == (4, 5)
     assert mode_from(4, 4) is Mode.MISSION and mode_from(6, 0) is Mode.OFFBOARD
-    assert mode_from(1, 0) is None  # MANUAL: no sticks here
+    assert mode_from(1, 0) is None  # MANUAL (stick to swashplate): not flown
+    # the stick modes, orbit and follow target: POSCTL 3, ALTCTL 2, POSCTL.ORBIT 3.1, AUTO.FOLLOW_TARGET 4.8
+    assert int(Mode.POSCTL) == 3 << 16 and int(Mode.ALTCTL) == 2 << 16
+    assert int(Mode.ORBIT) == (3 << 16) | (1 << 24) and int(Mode.FOLLOW) == (4 << 16) | (8 << 24)
+    assert mode_from(3, 0) is Mode.POSCTL and mode_from(3, 1) is Mode.ORBIT and mode_from(4, 8) is Mode.FOLLOW
+    assert mode_from(4, 1) is Mode.HOLD  # AUTO.READY is held
+
+
+def test_every_mode_is_registered_once_with_the_protocol():
+    """Each registered mode class answers the protocol, and Mode holds exactly the registered words."""
+    from autopilot.modes import REGISTRY, FlightMode
+
+    ap = Autopilot()
+    assert {int(m) for m in Mode} == set(REGISTRY)
+    for word, cls in REGISTRY.items():
+        assert issubclass(cls, FlightMode) and cls.word() == word
+        m = ap.modes[Mode(word)]
+        assert isinstance(m.allowed(), str)
+        assert isinstance(m.wants_flight(), bool) and isinstance(m.landing(), bool)
+    assert ap.set_mode(Mode.MISSION) == (DENIED, "no mission")
+    assert ap.set_mode(Mode.OFFBOARD) == (DENIED, "no offboard setpoint")
 
 
 def test_arming_refused_with_a_reason_until_the_estimator_converges():

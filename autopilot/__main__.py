@@ -18,11 +18,7 @@ import signal
 import sys
 import time
 
-import numpy as np
-
-from autopilot.core import Autopilot
-from autopilot.flightlog import FlightLog
-from autopilot.sim_link import SimLink, SimLinkError, mavlink
+# numpy, the autopilot and pymavlink load in main(): Ctrl-C while they do stops cleanly too
 
 MAG_BITS = 0x1C0  # HIL_SENSOR fields_updated bits 6-8
 BARO_ALT_BIT = 0x800  # bit 11: pressure altitude
@@ -70,6 +66,11 @@ def _targets(args: argparse.Namespace) -> tuple[tuple[str, int], ...]:
 
 
 def run(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from autopilot.core import Autopilot
+    from autopilot.flightlog import FlightLog
+    from autopilot.sim_link import SimLink, SimLinkError, mavlink
     from heli_sitl.model.frames import geodetic_to_ned, quat_to_euler
     from heli_sitl.model.params import load_vehicle
 
@@ -106,6 +107,7 @@ def run(args: argparse.Namespace) -> int:
     gyro = np.zeros(3)
     mag = np.zeros(3)
     truth = None  # the last HIL_STATE_QUATERNION not yet in the log
+    interrupted = False  # Ctrl-C (not SIGTERM): status 130 after the clean stop
     try:
         while True:
             try:
@@ -159,8 +161,10 @@ def run(args: argparse.Namespace) -> int:
                 elif mid == mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION and log is not None:
                     if ap.est.origin is not None:  # kept for after the answer to the frame's HIL_SENSOR
                         truth = m
-    except KeyboardInterrupt:
+    except _Terminated:
         pass
+    except KeyboardInterrupt:
+        interrupted = True
     finally:
         if frames > 1:
             us = (time.process_time() - cpu0) / (frames - 1) * 1e6
@@ -174,21 +178,38 @@ def run(args: argparse.Namespace) -> int:
             log.events(ap)  # what happened after the last row
             log.close()
         link.close()
+    if interrupted:
+        raise KeyboardInterrupt
     return 0
 
 
-def main(argv: list[str] | None = None) -> int:
-    args = parse_args(argv)
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM: a clean stop (logs flushed), exit status 0."""
 
-    def _term(signum, frame):  # a clean stop on SIGTERM: logs flushed
-        raise KeyboardInterrupt
+
+def main(argv: list[str] | None = None) -> int:
+    def _term(signum, frame):
+        raise _Terminated
 
     signal.signal(signal.SIGTERM, _term)
     try:
-        return run(args)
-    except (SimLinkError, OSError, ValueError) as exc:
-        print(f"heli-autopilot: error: {exc}", file=sys.stderr)
-        return 2
+        args = parse_args(argv)
+        from heli_sitl import warmup
+
+        warmup.PROG = "heli-autopilot"
+        warmup.ensure(("autopilot",), warmup.PROG)  # on a cold cache: compiled first, and said so
+        from autopilot.sim_link import SimLinkError
+
+        try:
+            return run(args)
+        except (SimLinkError, OSError, ValueError) as exc:
+            print(f"heli-autopilot: error: {exc}", file=sys.stderr)
+            return 2
+    except _Terminated:
+        return 0
+    except KeyboardInterrupt:  # Ctrl-C: one line on stderr (the frame counts went to stdout)
+        print("heli-autopilot: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

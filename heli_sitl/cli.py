@@ -1,7 +1,9 @@
 """The ``heli-sitl`` command: sub-commands, each in its own module under ``heli_sitl.commands``.
 
 Every error a user can cause ends in one line on stderr, ``heli-sitl: error: ...``, and a non-zero
-exit status; never a traceback.
+exit status; never a traceback. Ctrl-C, at any moment, ends in one line and exit status 130. On a
+cold cache a sub-command first compiles the kernels it runs (:data:`COMPILES`,
+:mod:`heli_sitl.warmup`), saying so at once; on a warm one that costs nothing.
 """
 
 from __future__ import annotations
@@ -24,6 +26,20 @@ COMMANDS: dict[str, str] = {
     "run": "run_commands",
     "sim": "sim_commands",
     "monitor": "sim_commands",
+    "warm-up": "warmup_commands",
+}
+
+# the compiled parts (heli_sitl.warmup.PARTS) each sub-command runs, built before it on a cold cache
+COMPILES: dict[str, tuple[str, ...]] = {
+    "diagnose": ("model", "diagnosis"),
+    "trim": ("model",),
+    "linearize": ("model",),
+    "hover-model": ("model",),
+    "simulate": ("model",),
+    "identify": ("model",),
+    "fly": ("sitl", "autopilot"),
+    "run": ("sitl", "autopilot"),
+    "sim": ("sitl",),
 }
 
 
@@ -68,10 +84,14 @@ def _process_env(argv: Sequence[str]) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    _process_env(sys.argv[1:] if argv is None else argv)
-    parser = build_parser()
-    args = parser.parse_args(argv)
     try:
+        _process_env(sys.argv[1:] if argv is None else argv)
+        parser = build_parser()
+        args = parser.parse_args(argv)
+        from heli_sitl import warmup
+
+        warmup.PROG = f"heli-sitl {args.command}"
+        warmup.ensure(COMPILES.get(args.command, ()), warmup.PROG)
         return int(args.func(args) or 0)
     except CliError as exc:
         print(f"heli-sitl: error: {exc}", file=sys.stderr)

@@ -155,7 +155,7 @@ class Run:
         raise AssertionError("no banner from heli-sitl run")
 
     def stop(self) -> int:
-        self.proc.send_signal(2)
+        self.proc.terminate()  # as a script stops it: status 0 (Ctrl-C gives 130)
         try:
             return self.proc.wait(timeout=30)
         finally:

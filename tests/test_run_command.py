@@ -77,7 +77,7 @@ def test_run_prints_how_to_connect_serves_the_gcs_port_and_stops_on_ctrl_c():
         assert hb.type == mavlink.MAV_TYPE_HELICOPTER
         assert hb.autopilot == mavlink.MAV_AUTOPILOT_PX4
         proc.send_signal(signal.SIGINT)
-        assert proc.wait(timeout=30) == 0
+        assert proc.wait(timeout=30) == 130  # Ctrl-C
         assert not any(_alive(k) for k in kids), "a child outlived heli-sitl run"
     finally:
         if proc.poll() is None:
@@ -115,7 +115,7 @@ def test_instance_moves_every_port_and_a_second_copy_is_refused_in_one_line():
         assert proc.poll() is None  # the first copy runs on
         _heartbeat(gcs)
         proc.send_signal(signal.SIGINT)
-        assert proc.wait(timeout=30) == 0
+        assert proc.wait(timeout=30) == 130  # Ctrl-C
     finally:
         if proc.poll() is None:
             proc.kill()

@@ -3,7 +3,8 @@
 Starts ``heli-sitl sim`` (real time by default) and ``heli-autopilot`` as two child processes, prints
 how to connect a GCS (UDP 14550) and an API client such as MAVSDK (UDP 14540) and where the zenoh
 ground truth is published, forwards both consoles, and stops both cleanly on Ctrl-C (SIGINT) or
-SIGTERM. Exit status 0 after a clean stop, 2 when a child fails to start or dies.
+SIGTERM. Exit status 0 after a clean stop on SIGTERM, 130 on Ctrl-C (one line: the children's
+stop reports are not forwarded then), 2 when a child fails to start or dies.
 """
 
 from __future__ import annotations
@@ -56,6 +57,7 @@ class _Child:
             cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True
         )
         self.lines: list[str] = []
+        self.forward = True  # print the child's lines on our stderr
         self._cond = threading.Condition()
         self._reader = threading.Thread(target=self._read, daemon=True)
         self._reader.start()
@@ -63,7 +65,8 @@ class _Child:
     def _read(self) -> None:
         assert self.proc.stdout is not None
         for line in self.proc.stdout:
-            print(line.rstrip("\n"), file=sys.stderr, flush=True)
+            if self.forward:
+                print(line.rstrip("\n"), file=sys.stderr, flush=True)
             with self._cond:
                 self.lines.append(line)
                 self._cond.notify_all()
@@ -182,8 +185,10 @@ def run(args: Any) -> int:
         ap_cmd += ["--signing-key", args.signing_key]
 
     stopping = threading.Event()
+    received: list[int] = []
 
     def _stop(signum, frame):  # Ctrl-C or SIGTERM: a clean stop of both children
+        received.append(signum)
         stopping.set()
 
     old = {s: signal.signal(s, _stop) for s in (signal.SIGINT, signal.SIGTERM)}
@@ -200,14 +205,17 @@ def run(args: Any) -> int:
             for child in (sitl, ap):
                 if child.proc.poll() is not None:
                     raise CliError(f"{child.name} exited (status {child.proc.returncode})")
-        print("heli-sitl run: stopping", flush=True)
-        return 0
     except _StoppedError:
-        return 0
+        pass
     finally:
         # the autopilot first (it is the SITL's client), then the SITL (it prints its summary)
         for child in (ap, sitl):
             if child is not None:
+                child.forward = not received
                 child.stop()
         for s, h in old.items():
             signal.signal(s, h)
+    if signal.SIGINT in received:
+        raise KeyboardInterrupt  # heli-sitl: interrupted (status 130)
+    print("heli-sitl run: stopped", flush=True)
+    return 0

@@ -6,6 +6,7 @@ import argparse
 import json
 import math
 import re
+import signal
 import sys
 import threading
 import time
@@ -157,6 +158,8 @@ def cmd_sim(args: argparse.Namespace) -> int:
         where = f"unix:{unix}" if unix is not None else f"{args.host}:{port}"
         raise CliError(f"cannot listen on {where} ({exc.strerror or exc})") from None
     summary = run_server(server)
+    if server.stopped_by == signal.SIGINT:
+        return 130  # Ctrl-C: one line, the server's "simulated ... s" (no summary)
     print("heli-sitl sim: summary " + json.dumps(summary), file=sys.stderr, flush=True)
     return 0
 

@@ -137,6 +137,7 @@ class SitlServer:
         self.listener: socket.socket | None = None
         self.port = options.port
         self._stop = False
+        self.stopped_by: int | None = None  # the signal that ended run_server
         self._gps_was_lost = False
         self._last_gps_fix = True
         self._out = np.zeros(128, dtype=np.uint8)  # the HIL_SENSOR frame being built
@@ -837,6 +838,7 @@ def run_server(server: SitlServer) -> dict[str, Any]:
     """Serve with SIGTERM/SIGINT ending the run cleanly (recordings written)."""
 
     def _stop(signum: int, frame: Any) -> None:
+        server.stopped_by = signum
         server.stop()
 
     old = {s: signal.signal(s, _stop) for s in (signal.SIGTERM, signal.SIGINT)}

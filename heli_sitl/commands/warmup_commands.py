@@ -1,0 +1,29 @@
+"""``heli-sitl warm-up``: compile every kernel now, so that no later command waits for it."""
+
+from __future__ import annotations
+
+import sys
+from typing import Any
+
+from heli_sitl import warmup
+
+
+def add_parser(sub: Any, name: str) -> None:
+    p = sub.add_parser(
+        name, help="compile the flight model, the SITL and the autopilot now (first run only; later: instant)"
+    )
+    p.add_argument("--jobs", type=int, metavar="N", help="parts compiled at a time (default: one per CPU)")
+    p.set_defaults(func=run)
+
+
+def run(args: Any) -> int:
+    from heli_sitl.cli import CliError
+
+    if args.jobs is not None and args.jobs < 1:
+        raise CliError("--jobs must be >= 1")
+    result = warmup.build(list(warmup.PARTS), warmup.PROG, jobs=args.jobs)
+    if len(result["parts"]) < len(warmup.PARTS):
+        return 1  # a part failed (said in its line); the commands compile it on first use
+    if not result["compiled"]:
+        print(f"{warmup.PROG}: already compiled ({result['wall_s']:.1f} s to load)", file=sys.stderr)
+    return 0

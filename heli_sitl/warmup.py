@@ -5,21 +5,21 @@ code in its cache (beside the sources, or in ``NUMBA_CACHE_DIR``); a later start
 a second. On a cold cache a command first builds the parts it needs (:data:`PARTS`), each in a
 worker process (as many at a time as there are CPUs), and says so at once::
 
-    heli-sitl run: compiling the flight model, first run only: about 25 s
+    heli-sitl run: compiling the flight model, first run only: about 30 s
     heli-sitl run:   the SITL (vehicle, effects, sensors, MAVLink frames) ...
     heli-sitl run:   the autopilot (estimator, control) ...
-    heli-sitl run:   [1/2] the autopilot: 9.6 s
-    heli-sitl run:   [2/2] the SITL: 24.1 s
-    heli-sitl run: compiled in 24.3 s, kept for later runs
+    heli-sitl run:   [1/2] the autopilot: compiled in 14.2 s
+    heli-sitl run:   [2/2] the SITL: compiled in 29.5 s
+    heli-sitl run: compiled in 29.6 s, kept for later runs
 
-Ctrl-C stops the workers at once (the cache keeps every kernel already finished). A stamp beside
-the cache (the kernel sources' sizes and times, numba's and Python's versions: what numba's own
-cache is keyed on) tells a warm cache without importing anything heavy, so a warm start prints
-nothing. A compile that no part covered (a kernel called with new argument types, a command
-without a part) is announced by :func:`announce_compiles` in the process that compiles.
+Ctrl-C (or SIGTERM) ends the workers at once; the cache keeps every kernel already finished. A
+stamp beside the cache (the kernel sources' sizes and times, numba's and Python's versions: what
+numba's own cache is keyed on) tells a warm cache without importing anything heavy, so a warm
+start prints nothing. A compile no part covered (a kernel called with new argument types, a
+command without a part) is announced by :func:`heli_sitl.compiled.announce` where it happens.
 
 ``python -m heli_sitl.warmup PART`` is the worker: it runs the part's kernels as the commands do
-and reports each compiled module on stdout.
+and reports each compile on stdout.
 """
 
 from __future__ import annotations
@@ -146,8 +146,9 @@ def _stamp_path() -> Path:
     return where / "heli_sitl-warm.json"
 
 
-def _read_stamp(fp: str) -> set[str]:
-    """The parts the stamp says are built for fingerprint ``fp``."""
+def built_parts(fp: str | None = None) -> set[str]:
+    """The parts the stamp says are built for fingerprint ``fp`` (default: the sources' now)."""
+    fp = fingerprint() if fp is None else fp
     try:
         d = json.loads(_stamp_path().read_text())
     except (OSError, ValueError):
@@ -160,7 +161,7 @@ def _write_stamp(fp: str, parts: set[str]) -> None:
     tmp = path.with_name(f"{path.name}.{os.getpid()}")
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        parts = parts | _read_stamp(fp)  # another process may have built others meanwhile
+        parts = parts | built_parts(fp)  # another process may have built others meanwhile
         tmp.write_text(json.dumps({"fingerprint": fp, "parts": sorted(parts)}))
         os.replace(tmp, path)
     except OSError:  # a read-only install: numba caches elsewhere; we just check again next time
@@ -236,7 +237,7 @@ def build(
     jobs = _jobs(len(names)) if jobs is None else jobs
     fp = fingerprint()
     if cold is None:
-        cold = not set(names) <= _read_stamp(fp)
+        cold = not set(names) <= built_parts(fp)
     result: dict[str, Any] = {"compiled": False, "wall_s": 0.0, "parts": {}}
     t0 = time.perf_counter()
     announced = False
@@ -320,7 +321,7 @@ def ensure(names: Sequence[str], prog: str, out: IO[str] | None = None) -> None:
     """Build the parts ``names`` unless the stamp says the cache holds them (then: nothing at all)."""
     if not names:
         return
-    todo = [n for n in names if n not in _read_stamp(fingerprint())]
+    todo = [n for n in names if n not in built_parts(fingerprint())]
     if todo:
         build(todo, prog, out, cold=True)
 

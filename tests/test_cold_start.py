@@ -169,7 +169,7 @@ def test_ctrl_c_while_compiling_stops_at_once_in_one_line_with_status_130(cmd, t
 
 
 def test_ctrl_c_once_started_stops_each_server_in_one_line_with_status_130():
-    assert set(("sitl", "autopilot")) <= warmup._read_stamp(warmup.fingerprint())  # warm (conftest)
+    assert set(("sitl", "autopilot")) <= warmup.built_parts()  # warm (conftest)
     sim = Console([sys.executable, "-m", "heli_sitl", "sim", "--port", "0", "--no-zenoh", "--quiet"])
     ap = None
     try:

@@ -209,10 +209,11 @@ def run(args: Any) -> int:
         pass
     finally:
         # the autopilot first (it is the SITL's client), then the SITL (it prints its summary)
-        for child in (ap, sitl):
-            if child is not None:
-                child.forward = not received
-                child.stop()
+        children = [c for c in (ap, sitl) if c is not None]
+        for child in children:
+            child.forward = not received
+        for child in children:
+            child.stop()
         for s, h in old.items():
             signal.signal(s, h)
     if signal.SIGINT in received:

@@ -5,12 +5,12 @@ code in its cache (beside the sources, or in ``NUMBA_CACHE_DIR``); a later start
 a second. On a cold cache a command first builds the parts it needs (:data:`PARTS`), each in a
 worker process (as many at a time as there are CPUs), and says so at once::
 
-    heli-sitl run: compiling the flight model, first run only: about 30 s
+    heli-sitl run: compiling the flight model, first run only: about 72 s
     heli-sitl run:   the SITL (vehicle, effects, sensors, MAVLink frames) ...
     heli-sitl run:   the autopilot (estimator, control) ...
-    heli-sitl run:   [1/2] the autopilot: compiled in 14.2 s
-    heli-sitl run:   [2/2] the SITL: compiled in 29.5 s
-    heli-sitl run: compiled in 29.6 s, kept for later runs
+    heli-sitl run:   [1/2] the autopilot: compiled in 21.6 s
+    heli-sitl run:   [2/2] the SITL: compiled in 70.3 s
+    heli-sitl run: compiled in 70.4 s, kept for later runs
 
 Ctrl-C (or SIGTERM) ends the workers at once; the cache keeps every kernel already finished. A
 stamp beside the cache (the kernel sources' sizes and times, numba's and Python's versions: what
@@ -96,14 +96,16 @@ class Part:
 
     label: str  # what the progress lines call it
     warm: Callable[[], None]  # runs the kernels as the commands run them
-    cpu_s: float  # compile CPU seconds on a cold cache, two-CPU machine (the announced estimate)
+    cpu_s: float  # its compile's CPU seconds on a cold cache (the announced estimate)
 
 
+# the CPU seconds as measured on the two-CPU machine while it was busy (load 13 to 15), one part
+# after the other in this order; a quiet machine is faster
 PARTS: dict[str, Part] = {
-    "sitl": Part("the SITL (vehicle, effects, sensors, MAVLink frames)", _sitl, 20.0),
-    "autopilot": Part("the autopilot (estimator, control)", _autopilot, 13.0),
-    "model": Part("the model commands (trim, linearize, simulate)", _model, 6.0),
-    "diagnosis": Part("the diagnosis (replays along a recording)", _diagnosis, 30.0),
+    "sitl": Part("the SITL (vehicle, effects, sensors, MAVLink frames)", _sitl, 72.0),
+    "autopilot": Part("the autopilot (estimator, control)", _autopilot, 21.0),
+    "model": Part("the model commands (trim, linearize, simulate)", _model, 12.0),
+    "diagnosis": Part("the diagnosis (replays along a recording)", _diagnosis, 29.0),
 }
 
 

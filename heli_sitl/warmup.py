@@ -28,6 +28,7 @@ import hashlib
 import importlib.util
 import json
 import os
+import re
 import selectors
 import signal
 import subprocess
@@ -110,6 +111,9 @@ PARTS: dict[str, Part] = {
 
 
 # --- the stamp: is the cache warm? -------------------------------------------------------------------
+KERNEL_MODULE = re.compile(r"^from heli_sitl\.compiled import ", re.MULTILINE)
+
+
 def _kernel_sources() -> list[Path]:
     """The modules that define compiled kernels (numba keys each kernel's cache on its own file)."""
     roots = [Path(__file__).resolve().parent]
@@ -120,7 +124,7 @@ def _kernel_sources() -> list[Path]:
     for root in roots:
         for path in sorted(root.rglob("*.py")):
             try:
-                if "heli_sitl.compiled import" in path.read_text(encoding="utf-8"):
+                if KERNEL_MODULE.search(path.read_text(encoding="utf-8")):
                     out.append(path)
             except OSError:
                 continue

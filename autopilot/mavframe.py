@@ -2,7 +2,7 @@
 
 :class:`Framer` packs one message type from its field values (in the order of pymavlink's
 ``<name>_encode``) into the bytes ``<name>_encode(...).pack(mav)`` gives on an unsigned link: the
-payload in wire order, framed by ``heli_sitl.sim.mavlink_io.frame_v2`` with ``mav``'s sequence
+payload in wire order, framed by ``heli_sitl.mavlink.framing.frame_v2`` with ``mav``'s sequence
 number and ids (the sequence number is read, not advanced, as ``pack`` does). Signed links keep
 pymavlink's packing (the signature needs its state).
 """
@@ -10,16 +10,11 @@ pymavlink's packing (the signature needs its state).
 from __future__ import annotations
 
 import inspect
-import os
 import struct
 from typing import Any
 
-os.environ["MAVLINK20"] = "1"
-os.environ.setdefault("MAVLINK_DIALECT", "common")
-
-from pymavlink.dialects.v20 import common as mavlink
-
-from heli_sitl.sim.mavlink_io import frame_v2
+from heli_sitl.mavlink import mavlink
+from heli_sitl.mavlink.framing import frame_v2
 
 
 class Framer:

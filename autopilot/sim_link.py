@@ -9,22 +9,18 @@ one HIL_ACTUATOR_CONTROLS (docs/sim.md). Only bytes move here; what they mean is
 
 from __future__ import annotations
 
-import os
-
-os.environ["MAVLINK20"] = "1"
-os.environ.setdefault("MAVLINK_DIALECT", "common")
-
 import socket
 import time
 
-from pymavlink.dialects.v20 import common as mavlink
-
-from heli_sitl.sim.mavlink_io import StreamDecoder, kernel_timeout, pack_hil_actuator_controls
+from heli_sitl.mavlink import mavlink
+from heli_sitl.mavlink.codecs import pack_hil_actuator_controls
+from heli_sitl.mavlink.stream import StreamDecoder
+from heli_sitl.sim.transport import kernel_timeout
 
 LOCKSTEP_FLAG = 1  # HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP
 ARMED_FLAG = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
 CUSTOM_FLAG = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-# decoded without pymavlink's byte parser: the frame's messages (heli_sitl.sim.mavlink_io.StreamDecoder)
+# decoded without pymavlink's byte parser: the frame's messages (heli_sitl.mavlink.stream.StreamDecoder)
 FAST_IDS = (
     mavlink.MAVLINK_MSG_ID_HIL_SENSOR,
     mavlink.MAVLINK_MSG_ID_HIL_GPS,

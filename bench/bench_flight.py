@@ -22,7 +22,6 @@ os.environ.setdefault("MAVLINK_DIALECT", "common")
 
 import argparse
 import json
-import re
 import resource
 import subprocess
 import sys
@@ -37,15 +36,8 @@ ROOT = Path(__file__).resolve().parent.parent
 MISSIONS = ROOT / "missions"
 
 
-def _cpu_reports(sitl_out: str, ap_out: str) -> tuple[float | None, float | None]:
-    """(SITL, autopilot) CPU microseconds per lockstep frame, as each process reports it at exit."""
-    m = re.search(r'"cpu_us_per_step": ([0-9.]+)', sitl_out)
-    a = re.search(r"([0-9.]+) us CPU per frame", ap_out)
-    return (float(m.group(1)) if m else None), (float(a.group(1)) if a else None)
-
-
 def loop_speed() -> None:
-    from heli_sitl.commands.fly_commands import _sitl_summary, fly
+    from heli_sitl.commands.fly_commands import fly
 
     print("1. loop speed (hover mission in turbulence, --speed max, GCS link, flight log and truth on)")
     for pin, tcp in ((False, False), (True, False), (False, True), (True, True)):
@@ -54,10 +46,8 @@ def loop_speed() -> None:
             t0 = time.perf_counter()
             res = fly(plan, MISSIONS / "hover.scenario.toml", None, "max", Path(tmp), 200.0, pin=pin, tcp=tcp)
             wall = time.perf_counter() - t0
-            summary = _sitl_summary(Path(tmp) / "sitl.out")
-            cpu_s, cpu_a = _cpu_reports(
-                (Path(tmp) / "sitl.out").read_text(), (Path(tmp) / "autopilot.out").read_text()
-            )
+            summary = res.sitl
+            cpu_s, cpu_a = summary.get("cpu_us_per_step"), summary.get("autopilot_cpu_us_per_frame")
         sim = summary.get("sim_time_s", res.sim_s)
         where = ("one CPU shared" if pin else "unpinned") + (", TCP loopback" if tcp else ", Unix socket")
         print(f"   {where}: flight ok: {res.ok} {res.reason}")
@@ -70,38 +60,26 @@ def loop_speed() -> None:
     frame_costs()
 
 
-# the SITL as the benchmarks start it: any free port, as fast as it goes, no zenoh
-SITL_CMD = (sys.executable, "-m", "heli_sitl", "sim", "--port", "0", "--speed", "max")
-SITL_CMD += ("--no-zenoh", "--quiet")
+# the SITL as the benchmarks start it (heli_sitl.harness.launch): any free port, as fast as it goes
+SITL_ARGS = ("--speed", "max", "--no-zenoh")
 
 
 def _pair(duration: float, pin: bool, tcp: bool = False) -> tuple[float, dict, float | None]:
     """SITL (--duration) and autopilot (no GCS), the vehicle idle on the ground: (rtf, summary, AP us);
     linked over TCP loopback with ``tcp``, else over a Unix-domain socket."""
-    from heli_sitl.commands.fly_commands import _sitl_port, _sitl_summary, _start, shared_cpu
+    from heli_sitl.commands.fly_commands import shared_cpu
+    from heli_sitl.harness.launch import start_pair
 
     cpu = shared_cpu() if pin else None
     with tempfile.TemporaryDirectory() as tmp:
-        out, ap_out = Path(tmp) / "sitl.out", Path(tmp) / "autopilot.out"
-        link = [] if tcp else ["--unix", str(Path(tmp) / "sitl.sock")]
-        sitl = _start([*SITL_CMD, "--duration", str(duration), *link], out, cpu)
-        port = _sitl_port(out, sitl)
-        ap_cmd = [
-            sys.executable,
-            "-m",
-            "autopilot",
-            *(link or ["--port", str(port)]),
-            "--no-gcs",
-            "--connect-timeout",
-            "5",
-        ]
-        ap = _start(ap_cmd, ap_out, cpu)
-        sitl.wait()
-        ap.terminate()
-        ap.wait()
-        summary = _sitl_summary(out)
-        _, cpu_a = _cpu_reports(out.read_text(), ap_out.read_text())
-    return summary.get("rtf", 0.0), summary, cpu_a
+        unix = None if tcp else Path(tmp) / "sitl.sock"
+        pair = start_pair(
+            [*SITL_ARGS, "--duration", str(duration)], ["--no-gcs", "--connect-timeout", "5"],
+            unix_path=unix, cpu=cpu,
+        )  # fmt: skip
+        pair.sitl.proc.wait()
+        summary = pair.stop()
+    return summary.get("rtf", 0.0), summary, summary.get("autopilot_cpu_us_per_frame")
 
 
 def steady_state() -> None:
@@ -117,7 +95,8 @@ def frame_costs() -> None:
     from autopilot.core import Autopilot
     from autopilot.modes import Mode, Phase
     from autopilot.sim_link import FAST_IDS
-    from heli_sitl.sim.mavlink_io import StreamDecoder, pack_hil_actuator_controls
+    from heli_sitl.mavlink.codecs import pack_hil_actuator_controls
+    from heli_sitl.mavlink.stream import StreamDecoder
 
     mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=51)
     msg = mav.hil_sensor_encode(
@@ -168,62 +147,55 @@ def velocity_step(seed: int = 3) -> None:
     from autopilot.core import Autopilot
     from autopilot.modes import Mode
     from autopilot.sim_link import SimLink
+    from heli_sitl.harness.launch import start_sitl
 
-    with tempfile.TemporaryDirectory() as tmp:
-        out = Path(tmp) / "sitl.out"
-        cmd = list(SITL_CMD)
-        sitl = subprocess.Popen([*cmd, "--seed", str(seed)], stdout=open(out, "w"), stderr=subprocess.STDOUT)
-        try:
-            port = None
-            while port is None:
-                m = re.search(r"listening on [\d.]+:(\d+)", out.read_text())
-                port = int(m.group(1)) if m else None
-                time.sleep(0.02)
-            ap = Autopilot()
-            link = SimLink(port=port)
-            self0 = resource.getrusage(resource.RUSAGE_SELF)
-            wall0 = time.perf_counter()
-            link.set_message_interval(mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, 4000)
-            rows, last, truth_v, t_step = [], -1, None, None
-            while True:
-                for m in link.receive():
-                    mid = m.get_msgId()
-                    if mid == mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION:
-                        truth_v = (m.vx * 0.01, m.vy * 0.01, m.vz * 0.01)
-                    elif mid == mavlink.MAVLINK_MSG_ID_HIL_GPS:
-                        v = np.array([m.vn, m.ve, m.vd]) * 0.01
-                        ap.gps(m.time_usec, m.lat * 1e-7, m.lon * 1e-7, m.alt * 1e-3, v, m.fix_type)
-                    elif mid == mavlink.MAVLINK_MSG_ID_HIL_SENSOR and m.time_usec != last:
-                        last = m.time_usec
-                        upd = m.fields_updated
-                        mag = np.array([m.xmag, m.ymag, m.zmag]) if upd & 0x1C0 else None
-                        baro = m.pressure_alt if upd & 0x800 else None
-                        acc = np.array([m.xacc, m.yacc, m.zacc])
-                        gyr = np.array([m.xgyro, m.ygyro, m.zgyro])
-                        c = ap.sensor_frame(m.time_usec, acc, gyr, mag, baro)
-                        link.send_actuators(m.time_usec, c, ap.armed, int(ap.mode))
-                        if not ap.armed and ap.prearm() == "":
-                            ap.takeoff(5.0)
-                        if ap.mode == Mode.HOLD and ap.armed and t_step is None and ap.t > 30.0:
-                            ap.offboard_setpoint(None, np.zeros(3), None)
-                            ap.set_mode(Mode.OFFBOARD)
-                            t_step = ap.t + 2.0
-                        if t_step is not None:
-                            v = 5.0 if ap.t >= t_step else 0.0
-                            ap.offboard_setpoint(None, np.array([v, 0.0, 0.0]), 0.0)
-                            if truth_v is not None:
-                                rows.append((ap.t - t_step, *truth_v))
-                            if ap.t > t_step + 12.0:
-                                raise StopIteration
-        except StopIteration:
-            pass
-        finally:
-            wall = time.perf_counter() - wall0
-            self1 = resource.getrusage(resource.RUSAGE_SELF)
-            ch0 = resource.getrusage(resource.RUSAGE_CHILDREN)
-            sitl.terminate()
-            sitl.wait()
-            ch1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    sitl = start_sitl(*SITL_ARGS, "--seed", str(seed))
+    port = sitl.port
+    try:
+        ap = Autopilot()
+        link = SimLink(port=port)
+        self0 = resource.getrusage(resource.RUSAGE_SELF)
+        wall0 = time.perf_counter()
+        link.set_message_interval(mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, 4000)
+        rows, last, truth_v, t_step = [], -1, None, None
+        while True:
+            for m in link.receive():
+                mid = m.get_msgId()
+                if mid == mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION:
+                    truth_v = (m.vx * 0.01, m.vy * 0.01, m.vz * 0.01)
+                elif mid == mavlink.MAVLINK_MSG_ID_HIL_GPS:
+                    v = np.array([m.vn, m.ve, m.vd]) * 0.01
+                    ap.gps(m.time_usec, m.lat * 1e-7, m.lon * 1e-7, m.alt * 1e-3, v, m.fix_type)
+                elif mid == mavlink.MAVLINK_MSG_ID_HIL_SENSOR and m.time_usec != last:
+                    last = m.time_usec
+                    upd = m.fields_updated
+                    mag = np.array([m.xmag, m.ymag, m.zmag]) if upd & 0x1C0 else None
+                    baro = m.pressure_alt if upd & 0x800 else None
+                    acc = np.array([m.xacc, m.yacc, m.zacc])
+                    gyr = np.array([m.xgyro, m.ygyro, m.zgyro])
+                    c = ap.sensor_frame(m.time_usec, acc, gyr, mag, baro)
+                    link.send_actuators(m.time_usec, c, ap.armed, int(ap.mode))
+                    if not ap.armed and ap.prearm() == "":
+                        ap.takeoff(5.0)
+                    if ap.mode == Mode.HOLD and ap.armed and t_step is None and ap.t > 30.0:
+                        ap.offboard_setpoint(None, np.zeros(3), None)
+                        ap.set_mode(Mode.OFFBOARD)
+                        t_step = ap.t + 2.0
+                    if t_step is not None:
+                        v = 5.0 if ap.t >= t_step else 0.0
+                        ap.offboard_setpoint(None, np.array([v, 0.0, 0.0]), 0.0)
+                        if truth_v is not None:
+                            rows.append((ap.t - t_step, *truth_v))
+                        if ap.t > t_step + 12.0:
+                            raise StopIteration
+    except StopIteration:
+        pass
+    finally:
+        wall = time.perf_counter() - wall0
+        self1 = resource.getrusage(resource.RUSAGE_SELF)
+        ch0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+        sitl.terminate()
+        ch1 = resource.getrusage(resource.RUSAGE_CHILDREN)
     frames = ap.frames
     cpu_ap = (self1.ru_utime - self0.ru_utime) + (self1.ru_stime - self0.ru_stime)
     cpu_sitl = (ch1.ru_utime - ch0.ru_utime) + (ch1.ru_stime - ch0.ru_stime)

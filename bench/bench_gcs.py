@@ -38,7 +38,7 @@ from pathlib import Path
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from heli_sitl.sim.launch import SimProcess
+from heli_sitl.harness.launch import start_sitl
 
 FRAME_HZ = 250.0  # sensor frames per simulated second (docs/sim.md)
 # the messages the controlling station reads; the others are skipped by their MAVLink 2 header (one
@@ -209,7 +209,7 @@ def main() -> None:
     rates: dict[str, list[float]] = {label: [] for label in labels}
     sent_rate: dict[str, list[float]] = {label: [] for label in labels}
     st = Station()
-    sitl = SimProcess("--speed", "max", "--no-zenoh", "--seed", "4")
+    sitl = start_sitl("--speed", "max", "--no-zenoh", "--seed", "4")
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "autopilot.out"
         cmd = [sys.executable, "-m", "autopilot", "--port", str(sitl.port), "--gcs-bind", "0"]

@@ -20,14 +20,9 @@ import time
 os.environ["MAVLINK20"] = "1"
 os.environ["MAVLINK_DIALECT"] = "common"
 
-from heli_sitl.sim.launch import SimProcess
-from heli_sitl.sim.mavlink_io import (
-    MSG_HIL_SENSOR,
-    decode_actuator_frame,
-    link,
-    pack_hil_actuator_controls,
-    pack_hil_sensor,
-)
+from heli_sitl.harness.launch import start_sitl
+from heli_sitl.mavlink.codecs import pack_hil_actuator_controls, pack_hil_sensor
+from heli_sitl.mavlink.dialect import MSG_HIL_SENSOR, link
 
 RATE = 250.0
 
@@ -58,7 +53,7 @@ def client_run(port: int, steps: int) -> float:
 
 def run(steps: int, server_cpu: int | None, client_cpu: int | None) -> tuple[float, float]:
     """(client-measured steps/s, server-reported real-time factor)."""
-    p = SimProcess("--speed", "max", "--no-zenoh", cpu=server_cpu)
+    p = start_sitl("--speed", "max", "--no-zenoh", cpu=server_cpu)
     old = os.sched_getaffinity(0)
     try:
         if client_cpu is not None:
@@ -75,9 +70,9 @@ def profile(n: int = 5000) -> dict[str, float]:
     """Per-step costs inside the server [us], measured in-process."""
     import numpy as np
 
-    from heli_sitl.model import state as S
+    from heli_sitl.mavlink import codecs
     from heli_sitl.model.params import load_vehicle
-    from heli_sitl.sim import wire
+    from heli_sitl.sim import actuators
     from heli_sitl.sim.scenario import load_scenario
     from heli_sitl.sim.server import ServerOptions, SitlServer
 
@@ -96,27 +91,25 @@ def profile(n: int = 5000) -> dict[str, float]:
 
     sim = srv.sim
     timeit("physics: VehicleSim.advance (2 RK4 substeps, ground)", sim.advance)
-    acc, gyr = sim.accel.copy(), sim.x[S.P : S.R + 1].copy()
-    timeit("IMU sample", lambda: srv.sensors.sample_imu(acc, gyr))
     timeit("frame build: sensors + encoding of what is due", srv._frame_now)
     timeit("whole step: advance + frame build (no I/O)", srv._advance)
     mav = srv.mav
     buf = mav.hil_actuator_controls_encode(0, [0.0] * 16, 128, 0).pack(mav)
     parser = link(255, 1)
-    u, io, f32 = np.zeros(4), np.zeros(4, dtype=np.int64), np.zeros(1, dtype=np.float32)
+    u, f32 = np.zeros(4), np.zeros(1, dtype=np.float32)
+    c, cmd, arr = np.zeros(16), np.zeros(1, dtype=actuators.ACTUATOR_STATE), np.frombuffer(buf, np.uint8)
     timeit(
         "decode and apply HIL_ACTUATOR_CONTROLS, server (compiled)",
-        lambda: wire.actuator_in(buf, 93, 47, 4000, 4000, u, io, f32),
+        lambda: (codecs.hil_actuator_controls_unpack(arr, 0, c, f32), actuators.apply_controls(c, 0, u, cmd)),
     )
-    timeit("  the same decode in Python (mavlink_io)", lambda: decode_actuator_frame(buf))
     timeit("  the same with pymavlink parse_buffer", lambda: parser.parse_buffer(buf))
     vals = (0.1, 0.2, -9.8, 0.01, 0.02, 0.03, 0.3, 0.1, -0.2, 1013.0, 0.0, 10.0, 25.0)
     frame_buf, v = np.zeros(128, dtype=np.uint8), np.array(vals)
     timeit(
         "encode HIL_SENSOR, server (compiled, into a buffer)",
-        lambda: wire.hil_sensor_frame(frame_buf, 0, 1, v, 7, mav.seq, 1, 51, 107, 108, f32),
+        lambda: codecs.hil_sensor_pack(frame_buf, 0, 1, v, 7, 0, mav.seq, 1, 51, f32),
     )
-    timeit("  the same with struct (mavlink_io)", lambda: pack_hil_sensor(mav, 1, vals, 7))
+    timeit("  the same from Python (codecs.pack_hil_sensor)", lambda: pack_hil_sensor(mav, 1, vals, 7))
     timeit("  the same with pymavlink", lambda: mav.hil_sensor_encode(1, *vals, 7, 0).pack(mav))
     a, b = socket.socketpair()
     timeit("send 93 B + recv over a socket pair (same process)", lambda: (a.sendall(buf), b.recv(65536)))

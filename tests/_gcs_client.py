@@ -3,23 +3,17 @@ as a process, and the ground truth it publishes on zenoh."""
 
 from __future__ import annotations
 
-import os
-
-os.environ["MAVLINK20"] = "1"
-os.environ.setdefault("MAVLINK_DIALECT", "common")
-
 import json
+import signal
 import socket
-import subprocess
-import sys
 import threading
 import time
 from pathlib import Path
 
 import zenoh
-from pymavlink.dialects.v20 import common as mavlink
 
-from heli_sitl.sim.launch import SimProcess
+from heli_sitl.harness.launch import start_announcing, start_autopilot, start_sitl
+from heli_sitl.mavlink import mavlink
 from heli_sitl.sim.zenoh_pub import zenoh_config
 
 
@@ -86,15 +80,14 @@ class Vehicle:
     """``heli-sitl sim`` and ``heli-autopilot`` as two processes; the autopilot sends to ``targets``."""
 
     def __init__(self, log: Path, targets: list[int], *sim_args: str, ap_args: tuple[str, ...] = ()) -> None:
-        self.sitl = SimProcess("--speed", "max", *sim_args)
-        cmd = [sys.executable, "-m", "autopilot", "--port", str(self.sitl.port), "--gcs-bind", "0"]
+        self.sitl = start_sitl("--speed", "max", *sim_args)
+        args = ["--gcs-bind", "0"]
         for port in targets:
-            cmd += ["--gcs-target", f"127.0.0.1:{port}"]
-        self.ap = subprocess.Popen([*cmd, *ap_args], stdout=open(log, "w"), stderr=subprocess.STDOUT)
+            args += ["--gcs-target", f"127.0.0.1:{port}"]
+        self.ap = start_autopilot(self.sitl, *args, *ap_args, console=log)
 
     def stop(self) -> dict:
         self.ap.terminate()
-        self.ap.wait(timeout=10)
         return self.sitl.stop()
 
 
@@ -140,28 +133,16 @@ class Truth:
 
 
 class Run:
-    """``heli-sitl run`` as a real process."""
+    """``heli-sitl run`` as a real process, started once it announced both children running."""
 
     def __init__(self, vehicle_id: str, endpoint: str, speed: str, *extra: str) -> None:
-        cmd = [sys.executable, "-m", "heli_sitl", "run", "--speed", speed, "--vehicle-id", vehicle_id,
-               "--zenoh-connect", endpoint, "--seed", "3", *extra]  # fmt: skip
-        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
-        end = time.monotonic() + 90
-        while time.monotonic() < end:
-            line = self.proc.stdout.readline()
-            assert line, "heli-sitl run ended before its banner"
-            if "Ctrl-C" in line:
-                return
-        raise AssertionError("no banner from heli-sitl run")
+        args = ["heli_sitl", "run", "--speed", speed, "--vehicle-id", vehicle_id,
+                "--zenoh-connect", endpoint, "--seed", "3", *extra]  # fmt: skip
+        self.handle = start_announcing("heli-sitl run", args, "ready", timeout=90.0)
+        self.proc = self.handle.proc
 
     def stop(self) -> int:
-        self.proc.send_signal(2)
-        try:
-            return self.proc.wait(timeout=30)
-        finally:
-            if self.proc.poll() is None:
-                self.proc.kill()
-                self.proc.wait()
+        return self.handle.terminate(30.0, signal.SIGINT)
 
 
 def wait(cond, timeout: float, what: str):

@@ -11,7 +11,7 @@ import sys
 import pytest
 
 from heli_sitl.commands.fly_commands import pin_by_load
-from heli_sitl.sim.launch import SimProcess
+from heli_sitl.harness.launch import start_sitl
 
 
 @pytest.mark.parametrize(
@@ -34,7 +34,7 @@ def test_the_sitl_starts_no_blas_workers_unless_asked(monkeypatch):
             monkeypatch.delenv("OPENBLAS_NUM_THREADS", raising=False)
         else:
             monkeypatch.setenv("OPENBLAS_NUM_THREADS", setting)  # the user's value wins
-        p = SimProcess("--speed", "max", "--no-zenoh")  # returns once it listens: numpy loaded
+        p = start_sitl("--speed", "max", "--no-zenoh")  # returns once it listens: numpy loaded
         try:
             counts[setting] = _threads(p.proc.pid)
         finally:

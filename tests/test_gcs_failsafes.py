@@ -120,7 +120,7 @@ def test_sitl_link_loss_the_autopilot_waits_and_resumes(tmp_path):
         before = c.pump(lambda m: m.get_type() == "LOCAL_POSITION_NED", 5.0)
         # another client connects to the SITL: it replaces the autopilot's connection (docs/sim.md)
         intruder = socket.create_connection(("127.0.0.1", v.sitl.port), timeout=5.0)
-        v.sitl.wait_for(r"client connected", 30.0, count=2)
+        v.sitl.wait_event("client", 30.0, count=2)
         intruder.close()
         c.text("SITL link lost: waiting", 30.0)
         c.text("SITL link back: resuming", 30.0)

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from heli_sitl.effects import EffectSet
+from heli_sitl.harness.launch import start_sitl
 from heli_sitl.model import state as S
 from heli_sitl.model.params import DEFAULT_VEHICLE
 from heli_sitl.sim.environment import WindConfig
-from heli_sitl.sim.launch import SimProcess
 from heli_sitl.sim.vehicle_sim import PhysicsConfig, VehicleSim
 
 
@@ -91,9 +91,9 @@ def test_sim_command_flies_the_effects_of_its_vehicle_file(tmp_path):
     path.write_text(
         DEFAULT_VEHICLE.read_text() + '\n[[effects]]\nname = "actuator_delay"\ndelta_lon_s = 0.05\n'
     )
-    sim = SimProcess("--vehicle", str(path), "--no-zenoh")
+    sim = start_sitl("--vehicle", str(path), "--no-zenoh", console=tmp_path / "sitl.out")
     try:
-        assert any("flying with effects: actuator_delay" in line for line in sim.lines)
+        assert "flying with effects: actuator_delay" in sim.console_text()
         summary = sim.stop()
         assert isinstance(summary, dict)
     finally:

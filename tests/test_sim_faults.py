@@ -6,11 +6,12 @@ import math
 
 import pytest
 
+from heli_sitl.harness.client import SimClient
+from heli_sitl.harness.launch import start_sitl
+from heli_sitl.mavlink.dialect import BARO_BITS, GYRO_BITS, MSG_HIL_GPS, mavlink
 from heli_sitl.model.frames import geodetic_to_ned
 from heli_sitl.sim.environment import isa, isa_altitude
 from heli_sitl.sim.faults import Fault, FaultSet, apply_offset
-from heli_sitl.sim.launch import SimProcess
-from heli_sitl.sim.mavlink_io import BARO_BITS, GYRO_BITS, MSG_HIL_GPS, SimClient, mavlink
 from heli_sitl.sim.scenario import ScenarioError, scenario_from_dict
 
 HOME = (1.2966, 103.7764, 25.0)
@@ -83,7 +84,7 @@ def test_scheduled_gps_jump_and_baro_loss_over_the_link(tmp_path):
         '[[fault]]\nunit = "gps"\ntype = "wrong"\nstart_s = 1.0\nduration_s = 1.0\nvalue = [60.0, 0.0, 0.0]\n'
         '[[fault]]\nunit = "baro"\ntype = "off"\nstart_s = 1.5\n'
     )
-    sim = SimProcess("--speed", "max", "--no-zenoh", "--scenario", str(sc))
+    sim = start_sitl("--speed", "max", "--no-zenoh", "--scenario", str(sc))
     try:
         c = SimClient(port=sim.port)
         frames = _answer(c, 800)  # 3.2 s
@@ -109,7 +110,7 @@ def test_scheduled_gps_jump_and_baro_loss_over_the_link(tmp_path):
 
 
 def test_injected_gyro_stuck_and_cleared_on_command():
-    sim = SimProcess("--speed", "max", "--no-zenoh")
+    sim = start_sitl("--speed", "max", "--no-zenoh")
     try:
         c = SimClient(port=sim.port)
         _answer(c, 20)

@@ -8,8 +8,9 @@ import threading
 
 import numpy as np
 
-from heli_sitl.sim.launch import SimProcess
-from heli_sitl.sim.mavlink_io import SimClient, link, mavlink
+from heli_sitl.harness.client import SimClient
+from heli_sitl.harness.launch import start_sitl
+from heli_sitl.mavlink.dialect import link, mavlink
 
 N_FRAMES = 120_000
 
@@ -85,7 +86,7 @@ def _frames(rng: np.random.Generator, n: int) -> list[bytes]:
 def test_fuzzed_link_is_survived_and_counted():
     frames = _frames(np.random.default_rng(2024), N_FRAMES)
     assert len(frames) >= 100_000
-    p = SimProcess("--speed", "max", "--no-zenoh", "--resend", "0.05")
+    p = start_sitl("--speed", "max", "--no-zenoh", "--resend", "0.05")
     try:
         sock = socket.create_connection(("127.0.0.1", p.port), timeout=30)
         received = [0]
@@ -103,7 +104,7 @@ def test_fuzzed_link_is_survived_and_counted():
         for i in range(0, len(blob), 1 << 16):
             sock.sendall(blob[i : i + (1 << 16)])
         sock.shutdown(socket.SHUT_WR)
-        p.wait_for("client disconnected", 120)
+        p.wait_event("disconnect", 120)
         sock.close()
         reader.join(10)
         assert received[0] > 0

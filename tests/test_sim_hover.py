@@ -11,10 +11,11 @@ import math
 import numpy as np
 import pytest
 
+from heli_sitl.harness.client import SimClient
+from heli_sitl.harness.launch import start_sitl
+from heli_sitl.mavlink.dialect import MSG_HIL_STATE_QUATERNION, mavlink
 from heli_sitl.model.frames import geodetic_to_ned, quat_to_euler
 from heli_sitl.model.trim import trim
-from heli_sitl.sim.launch import SimProcess
-from heli_sitl.sim.mavlink_io import MSG_HIL_STATE_QUATERNION, SimClient, mavlink
 
 HOME = (1.2966, 103.7764, 25.0)
 FLAT = 0.075 / 0.165  # zero collective pitch (Table 3: theta_col_0 / -K_col)
@@ -43,7 +44,7 @@ def test_spool_up_take_off_and_hover(helion, tmp_path):
     tr = trim(helion)
     scen = tmp_path / "quick.toml"
     scen.write_text("[rotor]\nrun_up_s = 3.0\n")
-    p = SimProcess("--speed", "max", "--no-zenoh", "--scenario", str(scen))
+    p = start_sitl("--speed", "max", "--no-zenoh", "--scenario", str(scen))
     log = []
     try:
         c = SimClient(port=p.port)

@@ -8,9 +8,10 @@ import math
 import numpy as np
 import pytest
 
+from heli_sitl.harness.client import SimClient
+from heli_sitl.harness.launch import start_sitl
+from heli_sitl.mavlink.dialect import BARO_BITS, MAG_BITS, MSG_HIL_GPS
 from heli_sitl.model.frames import geodetic_to_ned
-from heli_sitl.sim.launch import SimProcess
-from heli_sitl.sim.mavlink_io import BARO_BITS, MAG_BITS, MSG_HIL_GPS, SimClient
 from heli_sitl.sim.sensors import GPS_ABSOLUTE_WANDER, GpsConfig, ImuConfig, SensorConfig, Sensors
 
 SCENARIO = """
@@ -48,7 +49,7 @@ latency_s = 0.2
 def at_rest(tmp_path_factory):
     path = tmp_path_factory.mktemp("scen") / "noise.toml"
     path.write_text(SCENARIO)
-    p = SimProcess("--speed", "max", "--no-zenoh", "--scenario", str(path), "--seed", "3")
+    p = start_sitl("--speed", "max", "--no-zenoh", "--scenario", str(path), "--seed", "3")
     try:
         c = SimClient(port=p.port)
         sensors, gps = [], []
@@ -181,11 +182,16 @@ def test_accelerometer_turn_on_bias_has_the_calibrated_residual_sigma():
     axis, docs/sim.md), plus the small Gauss-Markov and white parts."""
     imu = ImuConfig()
     home = (1.2966, 103.7764, 25.0)
-    f_rest, w0 = np.array([0.0, 0.0, -9.781]), np.zeros(3)
+    from heli_sitl.model import state as S
+
+    x, y, zero = np.zeros(S.N_STATES), np.zeros(S.N_OUT), np.zeros(6)
+    y[S.O_A_Z] = -9.781
+    f_rest = y[S.O_A_X : S.O_A_Z + 1]
     means = []
     for seed in range(300):
         s = Sensors(SensorConfig(), 4000, home, np.random.default_rng(seed))
-        means.append(np.mean([s.sample_imu(f_rest, w0)[:3].copy() for _ in range(250)], axis=0) - f_rest)
+        frames = [s.frame(x, y, zero, np.zeros(3), True, False, False)[:3].copy() for _ in range(250)]
+        means.append(np.mean(frames, axis=0) - f_rest)
     expected = math.sqrt(imu.accel_turn_on**2 + imu.accel_bias_instability**2 + 0.062**2 / 250)
     assert imu.accel_turn_on == 0.02
     assert np.std(means, axis=0) == pytest.approx([expected] * 3, rel=0.15)
@@ -196,40 +202,36 @@ def _twins(config: SensorConfig, seed: int) -> tuple[Sensors, Sensors]:
     return (Sensors(config, 4000, home, np.random.default_rng(seed)) for _ in range(2))  # type: ignore[return-value]
 
 
-def test_compiled_frame_reads_as_the_per_sensor_methods_draw_for_draw():
-    """:meth:`Sensors.frame` (one compiled call) gives the readings of sample_imu, sample_mag and
-    sample_baro called in the server's order, from the same seed, over several IMU noise blocks."""
-    from heli_sitl.effects import layout as LB
+def test_noiseless_frame_reads_the_truth_through_the_standard_formulas():
+    """With every error off, a frame reads: the specific force and body rates plus the sensor_bias
+    effect's offsets; the earth field rotated into body axes (R_n_b^T f, Eq 2); the ICAO standard
+    atmosphere's pressure, its inverse and its temperature at the CG's altitude (table values:
+    1013.25 hPa and 15 C at sea level, 898.746 hPa and 8.5 C at 1000 m, 794.952 hPa at 2000 m)."""
     from heli_sitl.model import state as S
     from heli_sitl.model.frames import R_n_b
-    from heli_sitl.sim.sensors import MagConfig
+    from heli_sitl.sim.sensors import BaroConfig, MagConfig
 
-    cfg = SensorConfig(mag=MagConfig(turn_on=0.01))
-    a, b = _twins(cfg, 12)
-    rng = np.random.default_rng(2)
-    x, y, bias = np.zeros(S.N_STATES), np.zeros(S.N_OUT), rng.normal(0.0, 0.01, 6)
-    for k in range(3000):
-        x[:] = rng.normal(size=S.N_STATES)
-        y[:] = rng.normal(size=S.N_OUT)
-        v_ned = rng.normal(size=3)
-        mag, baro, gps = k % 5 < 2, k % 5 == 0, k % 50 == 0
-        if gps:
-            a.record_truth(x[0:3], tuple(v_ned))
-            b.record_truth(x[0:3], tuple(v_ned))
-            assert a.sample_gps(k * 4000) == b.sample_gps(k * 4000)
-        got = b.frame(x, y, bias, v_ned, not gps, mag, baro).copy()
-        if not gps:
-            a.record_truth(x[0:3], tuple(v_ned))
-        gyr = x[S.P : S.R + 1] + bias[LB.B_P : LB.B_R + 1]
-        acc = y[S.O_A_X : S.O_A_Z + 1] + bias[LB.B_AX : LB.B_AZ + 1]
-        assert np.array_equal(got[0:6], a.sample_imu(acc, gyr))
-        if mag:
-            want = a.sample_mag(R_n_b(x[S.PHI], x[S.THETA], x[S.PSI]))
-            assert np.allclose(got[6:9], want, rtol=0, atol=1e-15)
-        if baro:
-            p, alt, temp = a.sample_baro(25.0 - x[S.Z_N])
-            assert (got[9], got[10], got[11], got[12]) == (p, 0.0, alt, temp)
-    assert np.array_equal(a._hist, b._hist) and a._hist_n == b._hist_n == 3000
+    imu = ImuConfig(gyro_noise_density=0.0, accel_noise_density=0.0, gyro_bias_instability=0.0,
+                    accel_bias_instability=0.0, gyro_turn_on=0.0, accel_turn_on=0.0)  # fmt: skip
+    cfg = SensorConfig(imu=imu, mag=MagConfig(noise=0.0), baro=BaroConfig(noise_hpa=0.0, drift_hpa=0.0))
+    home = (1.2966, 103.7764, 0.0)
+    s = Sensors(cfg, 4000, home, np.random.default_rng(5))
+    rng = np.random.default_rng(6)
+    f = cfg.mag.field_ned()
+    assert np.allclose(f, 0.418 * np.array([math.cos(math.radians(-15.5)) * math.cos(math.radians(0.2)),
+                                            math.cos(math.radians(-15.5)) * math.sin(math.radians(0.2)),
+                                            math.sin(math.radians(-15.5))]))  # fmt: skip
+    table = {0.0: (1013.25, 15.0), 1000.0: (898.746, 8.5), 2000.0: (794.952, 2.0)}
+    for h, (p_hpa, t_c) in table.items():
+        x, y, bias = rng.normal(size=S.N_STATES), rng.normal(size=S.N_OUT), rng.normal(0.0, 0.01, 6)
+        x[S.Z_N] = -h
+        v = s.frame(x, y, bias, np.zeros(3), True, True, True)
+        assert np.allclose(v[0:3], y[S.O_A_X : S.O_A_Z + 1] + bias[3:6], rtol=0, atol=1e-12)
+        assert np.allclose(v[3:6], x[S.P : S.R + 1] + bias[0:3], rtol=0, atol=1e-12)
+        R = R_n_b(x[S.PHI], x[S.THETA], x[S.PSI])
+        assert np.allclose(v[6:9], R.T @ f, rtol=0, atol=1e-12)
+        assert v[9] == pytest.approx(p_hpa, abs=0.002) and v[11] == pytest.approx(h, abs=1e-6)
+        assert v[12] == pytest.approx(t_c, abs=1e-9) and v[10] == 0.0
 
 
 def test_compiled_frame_noise_has_the_configured_sigmas():
@@ -262,11 +264,13 @@ def test_compiled_frame_noise_has_the_configured_sigmas():
 def test_compiled_sensor_message_is_pymavlinks_hil_sensor_of_the_frame():
     """Sensors.frame_message (readings and framing in one call) gives pymavlink's HIL_SENSOR of
     the readings :meth:`Sensors.frame` gives from the same seed."""
+    from _mavlink_ref import link, ref_pack
+
+    from heli_sitl.mavlink import dialect as mio
     from heli_sitl.model import state as S
-    from heli_sitl.sim import mavlink_io as mio
 
     a, b = _twins(SensorConfig(), 13)
-    ref = mio.link(1, 51)
+    ref = link(1, 51)
     buf, f32 = np.zeros(128, dtype=np.uint8), np.zeros(1, dtype=np.float32)
     rng = np.random.default_rng(3)
     for k in range(1500):
@@ -275,5 +279,5 @@ def test_compiled_sensor_message_is_pymavlinks_hil_sensor_of_the_frame():
         flags = mio.ACCEL_BITS | mio.GYRO_BITS | (mio.MAG_BITS if mag else 0) | (mio.BARO_BITS if baro else 0)
         values = a.frame(x, y, bias, v, True, mag, baro)
         n = b.frame_message(x, y, bias, v, True, mag, baro, buf, k * 4000, flags, ref.seq, 1, 51, f32)
-        want = mio.pack(ref, ref.hil_sensor_encode(k * 4000, *values.tolist(), flags, 0))
+        want = ref_pack(ref, ref.hil_sensor_encode(k * 4000, *values.tolist(), flags, 0))
         assert buf[:n].tobytes() == want

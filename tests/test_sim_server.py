@@ -10,18 +10,18 @@ import time
 import numpy as np
 import pytest
 
-from heli_sitl.recording import read_csv, read_tlog
-from heli_sitl.sim.launch import SimProcess
-from heli_sitl.sim.mavlink_io import (
+from heli_sitl.harness.client import SimClient
+from heli_sitl.harness.launch import start_sitl
+from heli_sitl.mavlink.dialect import (
     ACCEL_BITS,
     BARO_BITS,
     GYRO_BITS,
     MAG_BITS,
     MSG_HIL_GPS,
     MSG_HIL_STATE_QUATERNION,
-    SimClient,
     mavlink,
 )
+from heli_sitl.recording import read_csv, read_tlog
 
 PERIOD = 4000
 FLAT = 0.075 / 0.165  # delta_col of zero collective pitch (theta_col_0 / -K_col, Table 3)
@@ -32,7 +32,7 @@ RUNUP_1S = "[rotor]\nrun_up_s = 1.0\n"
 @pytest.fixture
 def sim(request):
     args = getattr(request, "param", ())
-    p = SimProcess("--speed", "max", "--no-zenoh", *args)
+    p = start_sitl("--speed", "max", "--no-zenoh", *args)
     yield p
     p.kill()
 
@@ -162,7 +162,7 @@ def test_disconnect_freezes_and_a_new_connection_resumes(sim):
     frames = _answer(c, 50)
     pending = frames[-1][1].time_usec
     c.close()
-    sim.wait_for("client disconnected", 10)
+    sim.wait_event("disconnect", 10)
     time.sleep(0.3)  # wall time passes while disconnected; simulated time must not
     c2 = SimClient(port=sim.port)
     _, hs = c2.frame()
@@ -171,7 +171,7 @@ def test_disconnect_freezes_and_a_new_connection_resumes(sim):
     _, hs = c2.frame()
     assert hs.time_usec == pending + PERIOD
     c2.close()
-    sim.wait_for("client disconnected", 10, count=2)
+    sim.wait_event("disconnect", 10, count=2)
     s = sim.stop()
     assert s["connections"] == 2 and s["disconnects"] == 2
 
@@ -185,7 +185,7 @@ def _rpm_and_height(frames):
 def test_rotor_spools_only_when_commanded_and_armed(tmp_path):
     scen = tmp_path / "runup.toml"
     scen.write_text("[rotor]\nrun_up_s = 2.0\n")
-    p = SimProcess("--speed", "max", "--no-zenoh", "--scenario", str(scen))
+    p = start_sitl("--speed", "max", "--no-zenoh", "--scenario", str(scen))
     try:
         c = SimClient(port=p.port)
         c.command_long(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, MSG_HIL_STATE_QUATERNION, 4000)
@@ -212,7 +212,7 @@ def test_rotor_spools_only_when_commanded_and_armed(tmp_path):
 
 def test_bad_controls_are_clamped_and_counted(tmp_path):
     tlog, csv = tmp_path / "run.tlog", tmp_path / "truth.csv"
-    p = SimProcess("--speed", "max", "--no-zenoh", "--tlog", str(tlog), "--csv", str(csv))
+    p = start_sitl("--speed", "max", "--no-zenoh", "--tlog", str(tlog), "--csv", str(csv))
     try:
         c = SimClient(port=p.port)
         _, hs = c.frame()
@@ -252,15 +252,23 @@ def test_same_seed_same_flight_other_seed_other_noise(tmp_path):
     scen.write_text('[wind]\nspeed = 3.0\nfrom_deg = 45.0\n[turbulence]\nintensity = "moderate"\n' + RUNUP_1S)
 
     def fly(seed: int) -> list[tuple]:
-        p = SimProcess("--speed", "max", "--no-zenoh", "--scenario", str(scen), "--seed", str(seed))
-        try:
-            c = SimClient(port=p.port)
-            c.command_long(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, MSG_HIL_STATE_QUATERNION, 4000)
-            frames = _answer(c, 400, u=(0.02, -0.01, FLAT, 0.0), run=True)
-            frames += _answer(c, 200, u=(0.02, -0.01, -0.35, 0.05), run=True)  # lifts off
-            c.close()
-        finally:
-            p.kill()
+        # a start that freewheeled (a busy machine delayed the first answer past a frame) starts the
+        # flight from another frame: such a start is flown again, up to four times
+        for _ in range(4):
+            p = start_sitl("--speed", "max", "--no-zenoh", "--scenario", str(scen), "--seed", str(seed))
+            try:
+                c = SimClient(port=p.port)
+                c.command_long(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, MSG_HIL_STATE_QUATERNION, 4000)
+                frames = _answer(c, 400, u=(0.02, -0.01, FLAT, 0.0), run=True)
+                frames += _answer(c, 200, u=(0.02, -0.01, -0.35, 0.05), run=True)  # lifts off
+                c.close()
+                summary = p.stop()
+            finally:
+                p.kill()
+            if summary["freewheel_steps"] == 0:
+                break
+        else:
+            pytest.fail(f"every start freewheeled: {summary}")
         out = []
         for o, hs in frames:
             out.append((hs.time_usec, hs.xacc, hs.ygyro, hs.abs_pressure, hs.xmag))
@@ -277,7 +285,7 @@ def test_same_seed_same_flight_other_seed_other_noise(tmp_path):
 
 
 def test_speed_factor_paces_simulated_time():
-    p = SimProcess("--speed", "20", "--no-zenoh")
+    p = start_sitl("--speed", "20", "--no-zenoh")
     try:
         c = SimClient(port=p.port)
         _answer(c, 5)
@@ -314,32 +322,33 @@ def test_the_first_frames_load_no_compiled_code(tmp_path):
     specialization, so the first lockstep frames are not held up (which would let a freewheeling
     server run ahead of its client)."""
     from heli_sitl.effects import EffectSet
+    from heli_sitl.mavlink import codecs, framing
+    from heli_sitl.mavlink import dialect as D
     from heli_sitl.model.params import load_vehicle
-    from heli_sitl.sim import environment, sensors, vehicle_sim, wire
-    from heli_sitl.sim import mavlink_io as mio
+    from heli_sitl.sim import actuators, environment, lockstep, messages, sensors, vehicle_sim
     from heli_sitl.sim.scenario import scenario_from_dict
     from heli_sitl.sim.server import ServerOptions, SitlServer
 
     kernels = [
         getattr(m, n)
-        for m in (wire, sensors, environment, vehicle_sim)
+        for m in (codecs, framing, actuators, lockstep, messages, sensors, environment, vehicle_sim)
         for n in dir(m)
         if hasattr(getattr(m, n), "signatures") and getattr(getattr(m, n), "__module__", "") == m.__name__
     ]
-    assert wire.actuator_in in kernels and vehicle_sim.period_step in kernels
+    assert actuators.apply_controls in kernels and vehicle_sim.period_step in kernels
     srv = SitlServer(
         load_vehicle(), scenario_from_dict({"turbulence": {"W20": 5.0}}, "t.toml"), 3,
         ServerOptions(port=0, zenoh=False), effect_set=EffectSet(),
     )  # fmt: skip
     srv._send = lambda bufs: None
     loaded = {k: list(k.signatures) for k in kernels}
-    tx = mio.link(255, 1)
+    tx = D.link(255, 1)
     srv._handle(
-        mio.pack(tx, tx.command_long_encode(1, 0, 511, 0, mio.MSG_HIL_STATE_QUATERNION, 0, 0, 0, 0, 0, 0))
+        framing.pack(tx, tx.command_long_encode(1, 0, 511, 0, D.MSG_HIL_STATE_QUATERNION, 0, 0, 0, 0, 0, 0))
     )
     for _ in range(300):
         srv._handle(
-            mio.pack_hil_actuator_controls(tx, srv.sim.t_us, [0.0, 0.0, FLAT, 0.0, 1.0] + [0.0] * 11, 128)
+            codecs.pack_hil_actuator_controls(tx, srv.sim.t_us, [0.0, 0.0, FLAT, 0.0, 1.0] + [0.0] * 11, 128)
         )
     assert srv.stats["lockstep_steps"] == 300 and srv.stats["commands"] == 1
     assert {k: list(k.signatures) for k in kernels} == loaded

@@ -11,8 +11,8 @@ import subprocess
 import sys
 
 from autopilot.sim_link import SimLink
-from heli_sitl.sim.launch import SimProcess
-from heli_sitl.sim.mavlink_io import MSG_HIL_SENSOR
+from heli_sitl.harness.launch import start_sitl
+from heli_sitl.mavlink.dialect import MSG_HIL_SENSOR
 
 FLAT = 0.075 / 0.165  # delta_col of zero collective pitch (theta_col_0 / -K_col, Table 3)
 ARGS = ("--speed", "max", "--no-zenoh", "--seed", "7")
@@ -32,44 +32,49 @@ def _lockstep_frames(link: SimLink, n: int) -> list[bytes]:
 
 
 def _sensor_frames(frames: list[bytes]) -> list[bytes]:
-    """The HIL_SENSOR frames after the first answer, without the sequence byte (MAVLink 2 header)."""
+    """The HIL_SENSOR frames after the first answer, each time once, without the sequence byte."""
     hs = [f for f in frames if f[7] | f[8] << 8 | f[9] << 16 == MSG_HIL_SENSOR]
-    return [f[:4] + f[5:] for f in hs[1:]]
+    out, seen = [], set()
+    for f in hs[1:]:
+        if f[10:18] not in seen:  # a frame re-sent after 0.2 s without an answer (a busy machine): once
+            seen.add(f[10:18])
+            out.append(f[:4] + f[5:])
+    return out
+
+
+def _flight(tmp_path, unix: bool) -> tuple[list[bytes], dict]:
+    """600 answered frames on one transport, from a start without freewheeling (a busy machine can
+    delay the first answer past a frame; such a start is flown again, up to eight times)."""
+    for _ in range(8):
+        path = tmp_path / "sitl.sock"
+        p = start_sitl(*ARGS, unix_path=path) if unix else start_sitl(*ARGS)
+        try:
+            if unix:
+                assert p.port == 0 and path.is_socket()
+                link = SimLink(unix_path=str(path), connect_timeout=10.0)
+                assert link.sock.family == socket.AF_UNIX
+            else:
+                link = SimLink(port=p.port, connect_timeout=10.0)
+            frames = _lockstep_frames(link, 600)
+            link.close()
+            summary = p.stop()
+        finally:
+            p.kill()
+        if unix:
+            assert not path.exists()  # removed at the clean stop
+        if summary["freewheel_steps"] == 0:
+            return frames, summary
+    raise AssertionError(f"every start freewheeled: {summary}")
 
 
 def test_unix_socket_carries_the_same_lockstep_as_tcp(tmp_path):
-    path = tmp_path / "sitl.sock"
-    unix = SimProcess(*ARGS, "--unix", str(path))
-    try:
-        assert unix.port == 0 and path.is_socket()
-        link = SimLink(unix_path=str(path), connect_timeout=10.0)
-        assert link.sock.family == socket.AF_UNIX
-        over_unix = _lockstep_frames(link, 600)
-        link.close()
-        s_unix = unix.stop()
-    finally:
-        unix.kill()
-    assert not path.exists()  # removed at the clean stop
-    tcp = SimProcess(*ARGS)
-    try:
-        link = SimLink(port=tcp.port, connect_timeout=10.0)
-        over_tcp = _lockstep_frames(link, 600)
-        link.close()
-        s_tcp = tcp.stop()
-    finally:
-        tcp.kill()
+    over_unix, s_unix = _flight(tmp_path, unix=True)
+    over_tcp, s_tcp = _flight(tmp_path, unix=False)
     a, b = _sensor_frames(over_unix), _sensor_frames(over_tcp)
-    # the frames in flight when lockstep began differ with the wall clock: compare from the
-    # frame both runs answered first in lockstep
-    t_a = [int.from_bytes(f[9:17], "little") for f in a]
-    t_b = [int.from_bytes(f[9:17], "little") for f in b]
-    start = max(t_a[0], t_b[0])
-    a, b = a[t_a.index(start) :], b[t_b.index(start) :]
-    assert len(a) >= 500 and len(b) >= 500
-    n = min(len(a), len(b))
-    assert a[:n] == b[:n]
+    assert len(a) == len(b) >= 590
+    assert a == b
     # the rotor ran and the readings moved: the comparison is of live frames, not frozen ones
-    assert len(set(a[:n])) == n
+    assert len(set(a)) == len(a)
     assert s_unix["lockstep_steps"] >= 599 and s_tcp["lockstep_steps"] >= 599
 
 
@@ -78,12 +83,13 @@ def test_a_stale_socket_file_is_replaced(tmp_path):
     stale = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
     stale.bind(str(path))  # a socket file nobody listens on (a run that was killed)
     stale.close()
-    p = SimProcess(*ARGS, "--unix", str(path))
+    p = start_sitl(*ARGS, unix_path=path)
     try:
         link = SimLink(unix_path=str(path), connect_timeout=10.0)
         assert len(_lockstep_frames(link, 20)) >= 20
         link.close()
-        assert p.stop()["lockstep_steps"] >= 19
+        s = p.stop()
+        assert s["lockstep_steps"] + s["freewheel_steps"] >= 20 and s["lockstep_steps"] >= 10
     finally:
         p.kill()
 

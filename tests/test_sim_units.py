@@ -105,16 +105,16 @@ def test_rotor_run_up_and_spool_down_times():
     cfg = rotor.RotorConfig(run_up_s=8.0, spool_down_s=12.0)
     w, dt = 0.0, 0.004
     for _ in range(1000):  # 4 s
-        w = rotor.spool(w, True, dt, cfg)
+        w = rotor.spool(w, True, *cfg.steps(dt))
     assert w == pytest.approx(0.5)
     for _ in range(1000):
-        w = rotor.spool(w, True, dt, cfg)
+        w = rotor.spool(w, True, *cfg.steps(dt))
     assert w == pytest.approx(1.0)
     for _ in range(100):
-        w = rotor.spool(w, True, dt, cfg)
+        w = rotor.spool(w, True, *cfg.steps(dt))
     assert w == 1.0
     for _ in range(1500):  # 6 s of 12
-        w = rotor.spool(w, False, dt, cfg)
+        w = rotor.spool(w, False, *cfg.steps(dt))
     assert w == pytest.approx(0.5)
 
 
@@ -255,124 +255,22 @@ def test_scenario_file_errors(tmp_path):
 # --- MAVLink framing and telemetry logs -----------------------------------------------------------
 
 
-def test_fast_framing_is_byte_identical_to_pymavlink():
-    from heli_sitl.sim import mavlink_io as mio
-
-    a, b = mio.link(1, 51), mio.link(1, 51)
-    rng = np.random.default_rng(9)
-    for k in range(500):
-        v = tuple(float(np.float32(x)) for x in rng.normal(size=13)) if k % 5 else (0.0,) * 13
-        t, f = int(rng.integers(0, 1 << 60)), int(rng.integers(0, 1 << 31))
-        assert mio.pack_hil_sensor(a, t, v, f) == mio.pack(b, b.hil_sensor_encode(t, *v, f, 0))
-        c = [float(np.float32(x)) for x in rng.normal(size=16)] if k % 7 else [0.0] * 16
-        mode = int(rng.integers(0, 256))
-        buf = mio.pack_hil_actuator_controls(a, t, c, mode, 5)
-        assert buf == mio.pack(b, b.hil_actuator_controls_encode(t, c, mode, 5))
-        d = mio.decode_actuator_frame(buf)
-        assert d is not None and (d.time_usec, list(d.controls), d.mode, d.flags) == (t, c, mode, 5)
-        assert mio.decode_actuator_frame(buf[:-1]) is None
-        bad = bytearray(buf)
-        bad[12] ^= 0x10
-        assert mio.decode_actuator_frame(bytes(bad)) is None
-    assert a.seq == b.seq == 1000 % 256
-
-
-def test_fast_state_framing_is_byte_identical_to_pymavlink():
-    from heli_sitl.sim import mavlink_io as mio
-
-    a, b = mio.link(1, 51), mio.link(1, 51)
-    rng = np.random.default_rng(10)
-    for _ in range(300):
-        t = int(rng.integers(0, 1 << 60))
-        q = [float(np.float32(v)) for v in rng.normal(size=4)]
-        rates = [float(np.float32(v)) for v in rng.normal(size=3)]
-        ll = [int(v) for v in rng.integers(-(2**31), 2**31, size=3)]
-        vel = [int(v) for v in rng.integers(-32768, 32768, size=3)]
-        ias, tas = (int(v) for v in rng.integers(0, 65536, size=2))
-        acc = [int(v) for v in rng.integers(-32768, 32768, size=3)]
-        fields = (*q, *rates, *ll, *vel, ias, tas, *acc)
-        ref = mio.pack(b, b.hil_state_quaternion_encode(t, q, *rates, *ll, *vel, ias, tas, *acc))
-        assert mio.pack_hil_state_quaternion(a, t, fields) == ref
-    assert a.seq == b.seq == 300 % 256
-    for _ in range(300):
-        rpm = float(rng.choice([0.0, float(rng.uniform(0, 3000)), 1e-45]))
-        assert mio.pack_raw_rpm(a, 0, rpm) == mio.pack(b, b.raw_rpm_encode(0, rpm))
-
-
-def test_stream_decoder_matches_pymavlink_on_split_and_dirty_streams():
-    """The fast stream decoder gives pymavlink's messages and fields, whatever the chunking and garbage."""
-    from pymavlink.dialects.v10 import common as mavlink1
-
-    from heli_sitl.sim import mavlink_io as mio
-
-    fast = (mio.MSG_HIL_SENSOR, mio.MSG_HIL_GPS, mio.MSG_HIL_STATE_QUATERNION)
-    tx = mio.link(1, 51)
-    v1 = mavlink1.MAVLink(None, srcSystem=1, srcComponent=51)
-    rng = np.random.default_rng(4)
-    chunks: list[bytes] = []
-    good: list[bytes] = []  # the valid frames, in order
-
-    def valid(msg) -> None:
-        chunks.append(mio.pack(tx, msg))
-        good.append(chunks[-1])
-
-    for k in range(300):
-        f32 = [float(np.float32(x)) for x in rng.normal(size=13)]
-        t = int(rng.integers(0, 1 << 60))
-        valid(tx.hil_sensor_encode(t, *f32, int(rng.integers(0, 1 << 31)), 0))
-        if k % 10 == 0:
-            valid(tx.hil_gps_encode(t, 3, 12966000 + k, 1037764000 - k, 25000, 120, 180, 50, -3, 4, k % 7,
-                                    65535, 12, 0, 0))  # fmt: skip
-            q = [float(np.float32(x)) for x in rng.normal(size=4)]
-            valid(tx.hil_state_quaternion_encode(t, q, *f32[:3], 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, -11))
-            valid(tx.statustext_encode(4, b"touchdown at 0.30 m/s"))
-        if k % 37 == 0:  # garbage that starts like a frame
-            chunks.append(
-                b"\xfd" + bytes(rng.integers(0, 256, size=int(rng.integers(1, 40)), dtype=np.uint8))
-            )
-        if k % 53 == 0:  # a HIL_SENSOR with a corrupted payload
-            bad = bytearray(good[-1])
-            bad[14] ^= 0x40
-            chunks.append(bytes(bad))
-        if k % 71 == 0:  # a frame of an id this dialect does not know, and a MAVLink 1 heartbeat
-            chunks.append(mio.pack_frame(tx, 60001, 0, bytes(8)))
-            chunks.append(v1.heartbeat_encode(2, 3, 0, 0, 4).pack(v1))
-            good.append(chunks[-1])
-    stream = b"".join(chunks)
-    want = [mio.link(255, 1).parse_buffer(f)[0] for f in good]
-    # fed in random chunks, including single bytes and chunks that split headers
-    dec = mio.StreamDecoder(mio.link(255, 1), fast)
-    got: list = []
-    i = 0
-    while i < len(stream):
-        n = int(rng.choice([1, 2, 7, 11, 64, 500, 3000]))
-        got += dec.feed(stream[i : i + n])
-        i += n
-    assert len(got) == len(want) == 395
-    for g, w in zip(got, want, strict=True):
-        assert g.get_msgId() == w.get_msgId()
-        assert bytes(g.get_msgbuf()) == bytes(w.get_msgbuf())
-        for name in w.ordered_fieldnames:
-            assert getattr(g, name) == getattr(w, name), (w.get_type(), name)
-    assert isinstance(got[0], mio.FastMessage)
-    assert dec.bad > 0
-
-
 def test_read_tlog_estimate_states(tmp_path):
+    from heli_sitl.mavlink.codecs import pack_hil_actuator_controls
+    from heli_sitl.mavlink.dialect import link
+    from heli_sitl.mavlink.framing import pack
+    from heli_sitl.mavlink.tlog import TlogWriter
     from heli_sitl.recording import read_tlog
-    from heli_sitl.sim import mavlink_io as mio
 
     path = tmp_path / "ap.tlog"
-    mav = mio.link(1, 1)
-    log = mio.TlogWriter(path, 1_700_000_000_000_000)
+    mav = link(1, 1)
+    log = TlogWriter(path, 1_700_000_000_000_000)
     for k in range(50):
         t = k * 20000
         c = [0.1 * k / 50, -0.2, float("nan") if k == 10 else 0.3, 2.0, 1.0] + [0.0] * 11
-        log.write(t, mio.pack_hil_actuator_controls(mav, t, c, 128))
-        log.write(
-            t, mio.pack(mav, mav.local_position_ned_encode(t // 1000, 1.0 + k, 2.0, -3.0, 1.0, 0.0, -0.5))
-        )
-        log.write(t, mio.pack(mav, mav.attitude_encode(t // 1000, 0.0, 0.0, math.pi / 2, 0.01, 0.02, 0.03)))
+        log.write(t, pack_hil_actuator_controls(mav, t, c, 128))
+        log.write(t, pack(mav, mav.local_position_ned_encode(t // 1000, 1.0 + k, 2.0, -3.0, 1.0, 0.0, -0.5)))
+        log.write(t, pack(mav, mav.attitude_encode(t // 1000, 0.0, 0.0, math.pi / 2, 0.01, 0.02, 0.03)))
     log.close()
     rec = read_tlog(path, "estimate")
     assert len(rec) == 50 and np.allclose(np.diff(rec.time), 0.02)
@@ -384,39 +282,6 @@ def test_read_tlog_estimate_states(tmp_path):
     assert rec.column("delta_col")[10] == pytest.approx(0.3)  # NaN: the last good value holds
     assert np.all(np.isnan(rec.column("a_s"))) and rec.accel is None
     assert np.all(rec.extra["rotor_run"] == 1.0) and np.all(rec.extra["armed"] == 1.0)
-
-
-def test_compiled_hil_sensor_framing_is_byte_identical_to_pymavlink():
-    """heli_sitl.sim.wire frames HIL_SENSOR as pymavlink does: any float64 values (rounded to
-    float32), zeros stripped, every sequence number; beyond float32 all values clip to +-3e38."""
-    from heli_sitl.sim import mavlink_io as mio
-    from heli_sitl.sim import wire
-
-    ref = mio.link(1, 51)
-    buf, f32 = np.zeros(128, dtype=np.uint8), np.zeros(1, dtype=np.float32)
-    M = mio.mavlink.MAVLink_hil_sensor_message
-    rng = np.random.default_rng(21)
-    for k in range(600):
-        v = rng.normal(size=13) * 10.0 ** rng.integers(-3, 4, size=13)
-        if k % 9 == 0:
-            v[:] = 0.0
-        if k % 11 == 0:
-            v[int(rng.integers(0, 13))] = [np.nan, np.inf, -np.inf, 1e-40][k % 4]
-        t, f = int(rng.integers(0, 1 << 63)), int(rng.integers(0, 1 << 32))
-        if k % 13 == 0:
-            f = 0
-        seq = ref.seq
-        n = wire.hil_sensor_frame(buf, 0, t, v, f, seq, 1, 51, M.id, M.crc_extra, f32)
-        want = mio.pack(ref, ref.hil_sensor_encode(t, *[float(x) for x in v], f, 0))
-        assert buf[:n].tobytes() == want
-    # a finite value beyond float32: pymavlink refuses it; the server's rule clips all to +-3e38
-    v = np.array([1e39, -1e300, np.inf, 2.0] + [0.5] * 9)
-    n = wire.hil_sensor_frame(buf, 0, 7, v, 3, ref.seq, 1, 51, M.id, M.crc_extra, f32)
-    clipped = [3e38, -3e38, 3e38, 2.0] + [0.5] * 9
-    assert buf[:n].tobytes() == mio.pack(ref, ref.hil_sensor_encode(7, *clipped, 3, 0))
-    assert wire.crc_x25(np.frombuffer(b"123456789", dtype=np.uint8), 0, 8, ord("9")) == mio._crc16(
-        b"123456789"
-    )
 
 
 def test_compiled_period_is_the_step_by_step_period(helion, hover_trim):
@@ -447,12 +312,13 @@ def test_compiled_period_is_the_step_by_step_period(helion, hover_trim):
 
 
 def test_compiled_state_message_is_pymavlinks_of_the_true_state():
-    """heli_sitl.sim.wire's HIL_STATE_QUATERNION equals pymavlink's encoding of the fields computed
+    """heli_sitl.sim.messages' HIL_STATE_QUATERNION equals pymavlink's encoding of the fields computed
     with the frames module (euler_to_quat, ned_to_geodetic), over random states, far positions and
     out-of-range values (clamped; NaN to 0)."""
+    from _mavlink_ref import link, ref_pack
+
     from heli_sitl.model.frames import earth_radii, euler_to_quat
-    from heli_sitl.sim import mavlink_io as mio
-    from heli_sitl.sim import wire
+    from heli_sitl.sim import messages
 
     def i(v, lo, hi):
         return 0 if not math.isfinite(v) else (lo if v < lo else (hi if v > hi else round(v)))
@@ -461,9 +327,8 @@ def test_compiled_state_message_is_pymavlinks_of_the_true_state():
     lat0 = math.radians(home[0])
     R_N, R_E = earth_radii(lat0)
     geo = np.array([*home, R_N + home[2], (R_E + home[2]) * math.cos(lat0)])
-    ref = mio.link(1, 51)
+    ref = link(1, 51)
     buf, f32 = np.zeros(128, dtype=np.uint8), np.zeros(1, dtype=np.float32)
-    M = mio.mavlink.MAVLink_hil_state_quaternion_message
     rng = np.random.default_rng(30)
     for k in range(500):
         x = rng.normal(size=S.N_STATES) * 10.0 ** rng.integers(-2, 3)
@@ -473,9 +338,7 @@ def test_compiled_state_message_is_pymavlinks_of_the_true_state():
         if k % 17 == 0:
             v[int(rng.integers(0, 3))] = np.nan
         t = int(rng.integers(0, 1 << 62))
-        n = wire.hil_state_quaternion_frame(
-            buf, 0, t, x, v, e, acc, geo, ref.seq, 1, 51, M.id, M.crc_extra, f32
-        )
+        n = messages.hil_state_quaternion_frame(buf, 0, t, x, v, e, acc, geo, ref.seq, 1, 51, f32)
         q = [float(c) for c in euler_to_quat(x[S.PHI], x[S.THETA], x[S.PSI])]
         lat, lon, alt = ned_to_geodetic(x[S.X_N], x[S.Y_N], x[S.Z_N], *home)
         air = math.hypot(v[0] - e[S.WIND_N], v[1] - e[S.WIND_E], v[2] - e[S.WIND_D])
@@ -487,89 +350,68 @@ def test_compiled_state_message_is_pymavlinks_of_the_true_state():
             i(alt * 1000.0, -(2**31), 2**31 - 1),
             *(i(c * 100.0, -32768, 32767) for c in v), tas, tas, *(i(c * g, -32768, 32767) for c in acc),
         )  # fmt: skip
-        assert buf[:n].tobytes() == mio.pack(ref, msg)
+        assert buf[:n].tobytes() == ref_pack(ref, msg)
 
 
-def test_compiled_actuator_input_decodes_as_pymavlink_and_applies_the_server_rules():
-    """wire.actuator_in accepts exactly the whole, unsigned, well-checked HIL_ACTUATOR_CONTROLS
-    frames pymavlink accepts, and applies them as the server's rules say: stale answers ignored,
-    non-finite controls skipped and counted, beyond +-1 clamped and counted, run at >= 0.5."""
-    from heli_sitl.sim import mavlink_io as mio
-    from heli_sitl.sim import wire
+def test_actuator_rules_on_messages_and_on_arrays():
+    """The documented rules (docs/sim.md, "autopilot -> SITL"), case by case: beyond +-1 clamped
+    and counted, non-finite refused (the channel holds) and counted, rotor run at >= 0.5, armed
+    from mode bit 128; the array form applies them in order, as the SITL does message by message."""
+    from heli_sitl.sim import actuators
 
-    tx = mio.link(255, 1)
-    M = mio.mavlink.MAVLink_hil_actuator_controls_message
-    rng = np.random.default_rng(31)
-    f32, io = np.zeros(1, dtype=np.float32), np.zeros(4, dtype=np.int64)
-    period, pending = 4000, 40_000_000
-    special = [np.nan, np.inf, -np.inf, 1.5, -7.0, 1.0, -1.0, 0.5, 0.4999]
-    for k in range(2000):
-        c = [float(np.float32(v)) for v in rng.uniform(-1.3, 1.3, 16)]
-        if k % 3 == 0:
-            c[int(rng.integers(0, 5))] = float(rng.choice(special))
-        if k % 10 == 0:
-            c = [0.0] * 16  # trailing zeros trimmed down to the header's minimum
-        t = int(
-            rng.choice([pending, pending - period, pending - 1_004_000, pending - 3, 0, 1 << 63, 1 << 40])
-        )
-        mode = int(rng.integers(0, 256))
-        buf = bytearray(mio.pack_hil_actuator_controls(tx, t, c, mode, int(rng.integers(0, 1 << 62))))
-        if k % 7 == 0:  # damaged: a flipped bit, a missing or an extra byte, another message
-            kind = k % 4
-            if kind == 0:
-                buf[int(rng.integers(0, len(buf)))] ^= 1 << int(rng.integers(0, 8))
-            elif kind == 1:
-                buf = buf[:-1]
-            elif kind == 2:
-                buf += b"\x00"
-            else:
-                buf = bytearray(mio.pack(tx, tx.heartbeat_encode(2, 3, 0, 0, 4)))
-        data = bytes(buf)
-        parsed = [m for m in (mio.link(1, 51).parse_buffer(data) or []) if m.get_msgId() >= 0]
-        valid = (
-            len(parsed) == 1 and parsed[0].get_msgId() == M.id and len(parsed[0].get_msgbuf()) == len(data)
-        )
-        u0 = rng.uniform(-1, 1, 4)
-        u = u0.copy()
-        code = wire.actuator_in(data, M.id, M.crc_extra, pending, period, u, io, f32)
-        if not valid:
-            assert code == wire.ACT_NOT_FAST and np.array_equal(u, u0)
-            continue
-        m = parsed[0]
-        if 0 < m.time_usec < pending and m.time_usec % period == 0 and pending - m.time_usec <= 1_000_000:
-            assert code == wire.ACT_STALE and np.array_equal(u, u0)
-            continue
-        assert code == wire.ACT_APPLIED
-        want, nonfinite, clamped = u0.copy(), 0, 0
-        for i in range(4):
-            v = m.controls[i]
-            if not math.isfinite(v):
-                nonfinite += 1
-            elif abs(v) > 1.0:
-                clamped += 1
-                want[i] = math.copysign(1.0, v)
-            else:
-                want[i] = v
-        run = m.controls[4]
-        nonfinite += not math.isfinite(run)
-        assert np.array_equal(u, want)
-        assert io[wire.IO_NONFINITE] == nonfinite and io[wire.IO_CLAMPED] == clamped
-        assert io[wire.IO_RUN] == ((run >= 0.5) if math.isfinite(run) else -1)
-        assert io[wire.IO_MODE] == m.mode
+    nan, inf = math.nan, math.inf
+    cases = [  # controls 0-4, mode, held u before -> held u after, run_cmd, armed, nonfinite, clamped
+        ([0.1, -0.2, 0.3, -0.4, 1.0], 128, [0, 0, 0, 0], [0.1, -0.2, 0.3, -0.4], True, True, 0, 0),
+        ([1.5, -7.0, nan, 0.3, 0.5], 129, [0.1, 0.2, 0.3, 0.4], [1, -1, 0.3, 0.3], True, True, 1, 2),
+        ([inf, -inf, 1.0, -1.0, 0.4999], 0, [0.5, 0.5, 0, 0], [0.5, 0.5, 1, -1], False, False, 2, 0),
+        ([0.0, 0.0, 0.0, 0.0, nan], 127, [0.2, 0.2, 0.2, 0.2], [0, 0, 0, 0], False, False, 1, 0),  # run held
+    ]
+    cmd = np.zeros(1, dtype=actuators.ACTUATOR_STATE)
+    cmd[0]["run_cmd"] = True
+    for c, mode, u0, u1, run, armed, nonfinite, clamped in cases:
+        u = np.array(u0, dtype=float)
+        controls = np.zeros(16)
+        controls[:5] = c
+        actuators.apply_controls(controls, mode, u, cmd)
+        assert np.array_equal(u, np.array(u1, dtype=float))
+        assert (bool(cmd[0]["run_cmd"]), bool(cmd[0]["armed"])) == (run, armed)
+        assert (cmd[0]["nonfinite"], cmd[0]["clamped"]) == (nonfinite, clamped)
+        assert bool(actuators.rotor_run(cmd)) == (run and armed)
+    # the same messages in sequence from centred inputs and a stopped rotor
+    out = actuators.held_inputs(np.array([c[0] for c in cases]), np.array([c[1] for c in cases]))
+    assert np.array_equal(out["u"][0], [0.1, -0.2, 0.3, -0.4])
+    assert np.array_equal(out["u"][1], [1.0, -1.0, 0.3, 0.3])  # delta_col NaN: 0.3 held
+    assert np.array_equal(out["u"][2], [1.0, -1.0, 1.0, -1.0])  # cyclic infinite: held at the clamp
+    assert out["run_cmd"].tolist() == [True, True, False, False]
+    assert out["armed"].tolist() == [True, True, False, False]
+    assert out["run"].tolist() == [True, True, False, False]
+    assert out["nonfinite"].tolist() == [0, 1, 2, 1] and out["clamped"].tolist() == [0, 2, 0, 0]
+
+
+def test_stale_answers_are_older_frames_within_a_second():
+    from heli_sitl.sim.lockstep import is_stale
+
+    pending, period = 40_000_000, 4000
+    assert is_stale(pending - period, pending, period) and is_stale(pending - 1_000_000, pending, period)
+    assert not is_stale(pending - 1_004_000, pending, period)  # older than a second: an answer
+    assert not is_stale(pending, pending, period) and not is_stale(0, pending, period)
+    assert not is_stale(pending - 3, pending, period)  # not a frame's time
+    assert not is_stale(pending + period, pending, period)
+    assert not is_stale(-(2**62), pending, period)  # beyond 2^63 as unsigned
 
 
 def test_compiled_gps_message_is_pymavlinks_of_the_report():
-    """wire.hil_gps_frame equals pymavlink's HIL_GPS of the report's fields (1e-7 deg, mm, cm,
+    """messages.hil_gps_frame equals pymavlink's HIL_GPS of the report's fields (1e-7 deg, mm, cm,
     cm/s, course in cdeg or 65535 when slow, accuracies 65535 without a fix), clamped into range."""
-    from heli_sitl.sim import mavlink_io as mio
-    from heli_sitl.sim import wire
+    from _mavlink_ref import link, ref_pack
+
+    from heli_sitl.sim import messages
 
     def i(v, lo, hi):
         return 0 if not math.isfinite(v) else (lo if v < lo else (hi if v > hi else round(v)))
 
-    ref = mio.link(1, 51)
+    ref = link(1, 51)
     buf = np.zeros(128, dtype=np.uint8)
-    M = mio.mavlink.MAVLink_hil_gps_message
     rng = np.random.default_rng(32)
     for k in range(1000):
         fix = bool(k % 5)
@@ -579,9 +421,7 @@ def test_compiled_gps_message_is_pymavlinks_of_the_report():
         if k % 13 == 0:
             ve = -0.0 if k % 2 else 0.0
         t, sats = int(rng.integers(0, 1 << 62)), int(rng.integers(0, 30))
-        n = wire.hil_gps_frame(
-            buf, 0, t, fix, lat, lon, alt, eph, epv, vn, ve, vd, sats, ref.seq, 1, 51, M.id, M.crc_extra
-        )
+        n = messages.hil_gps_frame(buf, 0, t, fix, lat, lon, alt, eph, epv, vn, ve, vd, sats, ref.seq, 1, 51)
         gs = math.hypot(vn, ve)
         cog = i(math.degrees(math.atan2(ve, vn)) % 360.0 * 100.0, 0, 35999) if gs > 0.5 else 65535
         msg = ref.hil_gps_encode(
@@ -590,4 +430,4 @@ def test_compiled_gps_message_is_pymavlinks_of_the_report():
             i(epv * 100.0, 0, 65535) if fix else 65535, i(gs * 100.0, 0, 65534), i(vn * 100.0, -32768, 32767),
             i(ve * 100.0, -32768, 32767), i(vd * 100.0, -32768, 32767), cog, sats, 0, 0,
         )  # fmt: skip
-        assert buf[:n].tobytes() == mio.pack(ref, msg)
+        assert buf[:n].tobytes() == ref_pack(ref, msg)

@@ -14,8 +14,9 @@ import numpy as np
 import pytest
 import zenoh
 
-from heli_sitl.sim.launch import SimProcess
-from heli_sitl.sim.mavlink_io import MSG_HIL_STATE_QUATERNION, SimClient, mavlink
+from heli_sitl.harness.client import SimClient
+from heli_sitl.harness.launch import start_sitl
+from heli_sitl.mavlink.dialect import MSG_HIL_STATE_QUATERNION, mavlink
 from heli_sitl.sim.zenoh_pub import zenoh_config
 
 FLAT = 0.075 / 0.165
@@ -65,7 +66,7 @@ def test_zenoh_state_matches_hil_state_quaternion(router):
     vid = f"zt{os.getpid()}"
     states = _Collector(session, f"heli_sitl/{vid}/state")
     sims = _Collector(session, f"heli_sitl/{vid}/sim")
-    p = SimProcess("--speed", "max", "--zenoh-connect", endpoint, "--vehicle-id", vid)
+    p = start_sitl("--speed", "max", "--zenoh-connect", endpoint, "--vehicle-id", vid)
     try:
         c = SimClient(port=p.port)
         c.command_long(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, MSG_HIL_STATE_QUATERNION, 20000)
@@ -104,7 +105,7 @@ def test_zenoh_state_matches_hil_state_quaternion(router):
 def test_monitor_shows_the_live_state(router):
     _, endpoint = router
     vid = f"zm{os.getpid()}"
-    p = SimProcess("--speed", "1", "--zenoh-connect", endpoint, "--vehicle-id", vid)
+    p = start_sitl("--speed", "1", "--zenoh-connect", endpoint, "--vehicle-id", vid)
     try:
         c = SimClient(port=p.port)  # freewheeling at real time: state flows at 50 Hz
         cmd = [sys.executable, "-m", "heli_sitl", "monitor", "--zenoh-connect", endpoint, "--vehicle-id", vid]
@@ -128,8 +129,8 @@ def test_monitor_shows_the_live_state(router):
     assert r.returncode == 2 and r.stderr.strip().startswith("heli-sitl: error: no state")
 
 
-def test_zenoh_failure_is_reported_once_and_the_sim_keeps_flying():
-    p = SimProcess("--speed", "max", "--zenoh-connect", "nonsense-endpoint")
+def test_zenoh_failure_is_reported_once_and_the_sim_keeps_flying(tmp_path):
+    p = start_sitl("--speed", "max", "--zenoh-connect", "nonsense-endpoint", console=tmp_path / "sitl.out")
     try:
         c = SimClient(port=p.port)
         _, hs = c.frame()
@@ -141,4 +142,4 @@ def test_zenoh_failure_is_reported_once_and_the_sim_keeps_flying():
     finally:
         p.kill()
     assert s["lockstep_steps"] == 500
-    assert sum("zenoh unavailable" in line for line in p.lines) == 1
+    assert p.console_text().count("zenoh unavailable") == 1

@@ -1,6 +1,7 @@
 """``heli-sitl fly MISSION``: fly a QGroundControl plan through the SITL and the autopilot, report metrics.
 
-Starts ``heli-sitl sim`` and ``heli-autopilot`` as two processes, acts as a ground station over
+Starts ``heli-sitl sim`` and ``heli-autopilot`` as two processes (``heli_sitl.harness.launch``),
+acts as a ground station over
 MAVLink (uploads the mission, arms, starts it, lands it when it ends in the air), stops both, and
 prints the metrics of the flight. The scenario and expectations beside the plan
 (``NAME.scenario.toml``, ``NAME.expect.toml``) and its baseline (``baselines/NAME.json``) are used
@@ -10,27 +11,18 @@ flight failed (refused mission, arming refused, timeout, crash) or bad input.
 
 from __future__ import annotations
 
-import os
-
-os.environ["MAVLINK20"] = "1"
-os.environ.setdefault("MAVLINK_DIALECT", "common")
-
 import json
 import math
-import re
+import os
 import shutil
 import socket
-import subprocess
-import sys
 import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from pymavlink.dialects.v20 import common as mavlink
-
 from heli_sitl.cli import CliError
-from heli_sitl.sim.launch import LISTENING
+from heli_sitl.mavlink import mavlink
 
 WALL_TIMEOUT_S = 600.0
 
@@ -76,6 +68,7 @@ class FlightResult:
     wall_s: float = 0.0
     sim_s: float = 0.0
     cpu: int | None = None  # the CPU both processes were pinned to (None: any)
+    sitl: dict = field(default_factory=dict)  # the SITL's summary, with the autopilot's CPU per frame
 
 
 def beside(plan: Path, suffix: str) -> Path:
@@ -192,13 +185,6 @@ class _Gcs:
         return False, "mission upload timed out"
 
 
-def _start(cmd: list[str], out: Path, cpu: int | None = None) -> subprocess.Popen:
-    """Start ``cmd`` with its console in ``out``, pinned to ``cpu`` when one is given."""
-    fh = open(out, "w")
-    pin = None if cpu is None else (lambda: os.sched_setaffinity(0, {cpu}))
-    return subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT, text=True, preexec_fn=pin)
-
-
 def shared_cpu() -> int | None:
     """The CPU both lockstep processes share: the last one this process may run on.
 
@@ -233,33 +219,6 @@ def lockstep_cpu(pin: bool | None) -> int | None:
     return shared_cpu() if pin else None
 
 
-def _stop(proc: subprocess.Popen | None) -> None:
-    if proc is None or proc.poll() is not None:
-        return
-    proc.terminate()
-    try:
-        proc.wait(timeout=10)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.wait()
-
-
-def _sitl_port(out: Path, proc: subprocess.Popen, timeout: float = 60.0) -> int:
-    """The SITL's TCP port once it listens (0 on a Unix-domain socket)."""
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        text = out.read_text() if out.exists() else ""
-        m = re.search(LISTENING, text)
-        if m:
-            return int(m.group(1) or 0)
-        if proc.poll() is not None:
-            raise CliError(
-                f"the SITL exited at start: {text.strip().splitlines()[-1] if text.strip() else ''}"
-            )
-        time.sleep(0.02)
-    raise CliError("the SITL did not start listening")
-
-
 def fly(
     plan: Path,
     scenario: Path | None,
@@ -278,49 +237,38 @@ def fly(
     TCP loopback as an external autopilot would (docs/sim.md, "Transport").
     """
     from autopilot.mission import read_plan
+    from heli_sitl.harness.launch import LaunchError, start_pair
 
     items, _home = read_plan(plan)
     log_dir.mkdir(parents=True, exist_ok=True)
     t0 = time.monotonic()
-    sitl_cmd = [
-        sys.executable,
-        "-m",
-        "heli_sitl",
-        "sim",
-        "--port",
-        "0",
-        "--speed",
-        speed,
-        "--no-zenoh",
-        "--quiet",
-    ]
+    sitl_args = ["--speed", speed, "--no-zenoh"]
     if scenario is not None:
-        sitl_cmd += ["--scenario", str(scenario)]
+        sitl_args += ["--scenario", str(scenario)]
     if seed is not None:
-        sitl_cmd += ["--seed", str(seed)]
+        sitl_args += ["--seed", str(seed)]
     sock_dir = None if tcp else Path(tempfile.mkdtemp(prefix="heli-sitl-"))
-    link: list[str] = []
-    if sock_dir is not None:
-        link = ["--unix", str(sock_dir / "sitl.sock")]
-        sitl_cmd += link
     gcs = _Gcs()
-    sitl = ap = None
+    pair = None
     res = FlightResult(ok=False, log_dir=log_dir)
     try:
         cpu = res.cpu = lockstep_cpu(pin)
-        sitl = _start(sitl_cmd, log_dir / "sitl.out", cpu)
-        port = _sitl_port(log_dir / "sitl.out", sitl)
-        ap_cmd = [
-            sys.executable, "-m", "autopilot", *(link or ["--port", str(port)]), "--gcs-bind", "0",
-            "--gcs-target", f"127.0.0.1:{gcs.port}", "--log", str(log_dir), "--log-truth", "--gcs-sync",
-        ]  # fmt: skip
-        ap = _start(ap_cmd, log_dir / "autopilot.out", cpu)
+        ap_args = ["--gcs-bind", "0", "--gcs-target", f"127.0.0.1:{gcs.port}", "--log", str(log_dir)]
+        ap_args += ["--log-truth", "--gcs-sync"]
+        try:
+            pair = start_pair(
+                sitl_args, ap_args, unix_path=sock_dir / "sitl.sock" if sock_dir is not None else None,
+                sitl_console=log_dir / "sitl.out", autopilot_console=log_dir / "autopilot.out", cpu=cpu,
+            )  # fmt: skip
+        except LaunchError as exc:
+            raise CliError(str(exc)) from None
+        sitl, ap = pair.sitl, pair.autopilot
         # Every step below happens between an autopilot heartbeat and our answering heartbeat: with
         # --gcs-sync the autopilot waits for our beat, so each command lands at the same simulated
         # time on every run and the same seed flies the same flight.
         end = time.monotonic() + 60.0
         while not gcs.next_beat(1.0):
-            if time.monotonic() > end or ap.poll() is not None:
+            if time.monotonic() > end or not ap.alive():
                 res.reason = "no heartbeat from the autopilot"
                 return res
         ok, why = gcs.upload(items)
@@ -365,7 +313,7 @@ def fly(
             if time.monotonic() - t0 > WALL_TIMEOUT_S:
                 res.reason = "timeout: wall-clock limit"
                 return res
-            if ap.poll() is not None or sitl.poll() is not None:
+            if not ap.alive() or not sitl.alive():
                 res.reason = "a process exited during the flight"
                 return res
         res.ok = True
@@ -374,8 +322,11 @@ def fly(
         res.sim_s = gcs.sim_ms / 1000.0
         res.wall_s = time.monotonic() - t0
         res.statustext = list(gcs.status)
-        _stop(ap)
-        _stop(sitl)
+        if pair is not None:
+            try:
+                res.sitl = pair.stop()
+            except Exception:  # a SITL that died gives no summary: the flight's result says why
+                pair.kill()
         gcs.sock.close()
         if sock_dir is not None:
             shutil.rmtree(sock_dir, ignore_errors=True)
@@ -422,11 +373,8 @@ def run(args) -> int:
             if crash:
                 res.ok, res.reason = False, f"crash: {crash}" + (f"; {res.reason}" if res.reason else "")
         metrics["realtime_factor"] = res.sim_s / res.wall_s if res.wall_s > 0 else math.nan
-        metrics["sitl"] = _sitl_summary(log_dir / "sitl.out")
+        metrics["sitl"] = dict(res.sitl)
         metrics["sitl"]["pinned_cpu"] = res.cpu
-        ap_cpu = re.search(r"([0-9.]+) us CPU per frame", _text(log_dir / "autopilot.out"))
-        if ap_cpu:
-            metrics["sitl"]["autopilot_cpu_us_per_frame"] = float(ap_cpu.group(1))
         if not res.ok:
             _report(metrics, args.json, [])
             raise CliError(f"flight failed: {res.reason}")
@@ -445,24 +393,6 @@ def run(args) -> int:
     finally:
         if tmp is not None:
             tmp.cleanup()
-
-
-def _text(path: Path) -> str:
-    try:
-        return path.read_text()
-    except OSError:
-        return ""
-
-
-def _sitl_summary(path: Path) -> dict:
-    """The SITL's closing summary line (lockstep statistics), empty when it printed none."""
-    try:
-        for line in reversed(path.read_text().splitlines()):
-            if "summary {" in line:
-                return json.loads(line[line.index("{") :])
-    except (OSError, ValueError):
-        pass
-    return {}
 
 
 def _report(metrics: dict, as_json: bool, fails: list[str]) -> None:

@@ -1,20 +1,19 @@
 """``heli-sitl run``: the SITL and the autopilot together, ready for a ground station.
 
-Starts ``heli-sitl sim`` (real time by default) and ``heli-autopilot`` as two child processes, prints
-how to connect a GCS (UDP 14550) and an API client such as MAVSDK (UDP 14540) and where the zenoh
-ground truth is published, forwards both consoles, and stops both cleanly on Ctrl-C (SIGINT) or
-SIGTERM. Exit status 0 after a clean stop, 2 when a child fails to start or dies.
+Starts ``heli-sitl sim`` (real time by default) and ``heli-autopilot`` as two child processes
+(``heli_sitl.harness.launch``: tied to this process, so a killed ``run`` leaves neither behind),
+prints how to connect a GCS (UDP 14550) and an API client such as MAVSDK (UDP 14540) and where the
+zenoh ground truth is published, shares its console with both, and stops both cleanly on Ctrl-C
+(SIGINT) or SIGTERM. Exit status 0 after a clean stop, 2 when a child fails to start or dies. With
+``--ready-fd FD`` it also writes one JSON line to FD once both run (the ports and the zenoh key).
 """
 
 from __future__ import annotations
 
-import re
 import signal
 import socket
-import subprocess
 import sys
 import threading
-import time
 from typing import Any
 
 from heli_sitl.cli import CliError
@@ -40,68 +39,8 @@ def add_parser(sub: Any, name: str) -> None:
         "--zenoh-connect", action="append", metavar="ENDPOINT", help="zenoh endpoint to connect to"
     )
     p.add_argument("--no-zenoh", action="store_true", help="do not publish the state on zenoh")
+    p.add_argument("--ready-fd", type=int, metavar="FD", help="write one JSON line to FD once both run")
     p.set_defaults(func=run)
-
-
-class _StoppedError(Exception):
-    """Ctrl-C while the children were starting."""
-
-
-class _Child:
-    """A child process whose console is forwarded line by line to ours (stderr)."""
-
-    def __init__(self, name: str, cmd: list[str]) -> None:
-        self.name = name
-        self.proc = subprocess.Popen(
-            cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True
-        )
-        self.lines: list[str] = []
-        self._cond = threading.Condition()
-        self._reader = threading.Thread(target=self._read, daemon=True)
-        self._reader.start()
-
-    def _read(self) -> None:
-        assert self.proc.stdout is not None
-        for line in self.proc.stdout:
-            print(line.rstrip("\n"), file=sys.stderr, flush=True)
-            with self._cond:
-                self.lines.append(line)
-                self._cond.notify_all()
-        with self._cond:
-            self._cond.notify_all()
-
-    def wait_for(self, pattern: str, timeout: float, stop: threading.Event) -> re.Match[str]:
-        rx = re.compile(pattern)
-        end = time.monotonic() + timeout
-        seen = 0
-        with self._cond:
-            while True:
-                for line in self.lines[seen:]:
-                    m = rx.search(line)
-                    if m:
-                        return m
-                seen = len(self.lines)
-                if self.proc.poll() is not None and not self._reader.is_alive():
-                    last = self.lines[-1].strip() if self.lines else "no output"
-                    raise CliError(f"{self.name} exited at start: {last}")
-                if stop.is_set():
-                    raise _StoppedError
-                left = end - time.monotonic()
-                if left <= 0:
-                    raise CliError(f"{self.name} did not start within {timeout:.0f} s")
-                self._cond.wait(min(left, 0.5))
-
-    def stop(self, sig: int = signal.SIGTERM, timeout: float = 10.0) -> int:
-        """End the child (``sig``, then SIGKILL after ``timeout``); returns its exit status."""
-        if self.proc.poll() is None:
-            self.proc.send_signal(sig)
-            try:
-                self.proc.wait(timeout)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
-        self._reader.join(2.0)
-        return self.proc.returncode
 
 
 def banner(sitl_port: int, vehicle_id: str | None, instance: int, speed: str, extra: list[str]) -> str:
@@ -161,25 +100,39 @@ def run(args: Any) -> int:
             f"{taken} is already in use (another heli-sitl run or a PX4 SITL?): stop it or use "
             f"--instance {n + 1}"
         )
-    sitl_cmd = [sys.executable, "-m", "heli_sitl", "sim", "--port", str(SITL_PORT), "--instance", str(n)]
-    sitl_cmd += ["--speed", args.speed, "--quiet"]
+    from heli_sitl.harness.launch import (
+        LaunchError,
+        StoppedError,
+        announcer,
+        start_autopilot,
+        start_sitl,
+        wait_connected,
+    )
+
+    sitl_args = ["--instance", str(n), "--speed", args.speed]
     for opt in ("scenario", "seed", "vehicle"):
         if getattr(args, opt) is not None:
-            sitl_cmd += [f"--{opt}", str(getattr(args, opt))]
+            sitl_args += [f"--{opt}", str(getattr(args, opt))]
     if args.no_zenoh:
-        sitl_cmd.append("--no-zenoh")
+        sitl_args.append("--no-zenoh")
     if args.vehicle_id:
-        sitl_cmd += ["--vehicle-id", args.vehicle_id]
+        sitl_args += ["--vehicle-id", args.vehicle_id]
     for endpoint in args.zenoh_connect or []:
-        sitl_cmd += ["--zenoh-connect", endpoint]
-    ap_cmd = [sys.executable, "-m", "autopilot", "--port", str(SITL_PORT), "--instance", str(n)]
+        sitl_args += ["--zenoh-connect", endpoint]
+    ap_args = ["--instance", str(n)]
     targets = [f"127.0.0.1:{GCS_PORT + n}", f"127.0.0.1:{API_PORT + n}", *(args.gcs_target or [])]
     for t in targets:
-        ap_cmd += ["--gcs-target", t]
+        ap_args += ["--gcs-target", t]
     if args.vehicle:
-        ap_cmd += ["--vehicle", args.vehicle]
+        ap_args += ["--vehicle", args.vehicle]
     if args.signing_key:
-        ap_cmd += ["--signing-key", args.signing_key]
+        ap_args += ["--signing-key", args.signing_key]
+    ready = None
+    if args.ready_fd is not None:
+        try:
+            ready = announcer(args.ready_fd)
+        except OSError as exc:
+            raise CliError(f"--ready-fd {args.ready_fd}: {exc.strerror or exc}") from None
 
     stopping = threading.Event()
 
@@ -189,25 +142,34 @@ def run(args: Any) -> int:
     old = {s: signal.signal(s, _stop) for s in (signal.SIGINT, signal.SIGTERM)}
     sitl = ap = None
     try:
-        sitl = _Child("the SITL", sitl_cmd)
-        listening = r"listening on [\d.]+:(\d+) \(vehicle id ([A-Za-z0-9_.-]+)"
-        m = sitl.wait_for(listening, START_TIMEOUT_S, stopping)
-        port, vid = int(m.group(1)), m.group(2)
-        ap = _Child("the autopilot", ap_cmd)
-        ap.wait_for(r"connected to the SITL", START_TIMEOUT_S, stopping)
-        print(banner(port, None if args.no_zenoh else vid, n, args.speed, args.gcs_target or []), flush=True)
+        try:
+            # each child in its own session: Ctrl-C reaches this process only, which stops both in order
+            sitl = start_sitl(
+                *sitl_args, port=SITL_PORT, console=sys.stderr, timeout=START_TIMEOUT_S, new_session=True
+            )
+            # the instance offset is the autopilot's: it is given the base port and the instance
+            ap = start_autopilot(f"127.0.0.1:{SITL_PORT}", *ap_args, console=sys.stderr, new_session=True)
+            wait_connected(sitl, ap, START_TIMEOUT_S, stop=stopping)
+        except StoppedError:
+            return 0
+        except LaunchError as exc:
+            raise CliError(str(exc)) from None
+        zenoh_key = None if args.no_zenoh else sitl.vehicle_id
+        print(banner(sitl.port, zenoh_key, n, args.speed, args.gcs_target or []), flush=True)
+        if ready is not None:
+            key = f"heli_sitl/{zenoh_key}/state" if zenoh_key else None
+            ready({"event": "ready", "sitl": sitl.address, "gcs_port": GCS_PORT + n, "api_port": API_PORT + n,
+                   "zenoh_key": key})  # fmt: skip
         while not stopping.wait(0.2):
             for child in (sitl, ap):
-                if child.proc.poll() is not None:
+                if not child.alive():
                     raise CliError(f"{child.name} exited (status {child.proc.returncode})")
         print("heli-sitl run: stopping", flush=True)
-        return 0
-    except _StoppedError:
         return 0
     finally:
         # the autopilot first (it is the SITL's client), then the SITL (it prints its summary)
         for child in (ap, sitl):
             if child is not None:
-                child.stop()
+                child.terminate()
         for s, h in old.items():
             signal.signal(s, h)

@@ -43,22 +43,33 @@ def add_parser(sub: Any, name: str) -> None:
             "--zenoh-connect", action="append", metavar="ENDPOINT", help="zenoh endpoint to connect to"
         )
         p.add_argument(
-            "--zenoh-listen", action="append", metavar="ENDPOINT", help="zenoh endpoint to listen on"
-        )
+            "--zenoh-listen", action="append", metavar="ENDPOINT",
+            help="zenoh endpoint to listen on (default tcp/127.0.0.1:7447 + instance: loopback only)",
+        )  # fmt: skip
+        p.add_argument(
+            "--zenoh-scout", action="store_true",
+            help="let zenoh find peers by multicast scouting (off by default: only the endpoints given)",
+        )  # fmt: skip
         p.add_argument("--no-zenoh", action="store_true", help="do not publish on zenoh")
         p.add_argument("--resend", type=float, default=0.2, metavar="S", help="re-send wait, wall seconds")
         p.add_argument("--cpu", type=int, metavar="N", help="pin the process to CPU N")
         p.add_argument("--quiet", action="store_true", help="no periodic progress lines")
+        p.add_argument(
+            "--ready-fd", type=int, metavar="FD",
+            help="write one JSON line per event (listening, client, lockstep, summary) to descriptor FD",
+        )  # fmt: skip
         p.set_defaults(func=cmd_sim)
     elif name == "monitor":
         p = sub.add_parser("monitor", help="show the live state of simulated vehicles (zenoh)")
         p.add_argument("--vehicle-id", default="*", help="vehicle to show (default: all)")
         p.add_argument(
-            "--zenoh-connect", action="append", metavar="ENDPOINT", help="zenoh endpoint to connect to"
-        )
+            "--zenoh-connect", action="append", metavar="ENDPOINT",
+            help="zenoh endpoint to connect to (default tcp/127.0.0.1:7447, the SITL of instance 0)",
+        )  # fmt: skip
         p.add_argument(
             "--zenoh-listen", action="append", metavar="ENDPOINT", help="zenoh endpoint to listen on"
         )
+        p.add_argument("--zenoh-scout", action="store_true", help="find peers by multicast scouting")
         p.add_argument("--count", type=int, metavar="N", help="exit after N state samples")
         p.add_argument("--timeout", type=float, metavar="S", help="fail if nothing arrives within S seconds")
         p.add_argument("--json", action="store_true", help="print the raw JSON samples, one a line")
@@ -125,6 +136,15 @@ def cmd_sim(args: argparse.Namespace) -> int:
         if not (math.isfinite(args.csv_rate) and args.csv_rate > 0):
             raise CliError("--csv-rate must be positive")
         csv_every = max(1, round(1.0 / (args.csv_rate * period)))
+    announce = None
+    if args.ready_fd is not None:
+        from heli_sitl.harness.launch import announcer
+
+        try:
+            announce = announcer(args.ready_fd)
+        except OSError as exc:
+            raise CliError(f"--ready-fd {args.ready_fd}: {exc.strerror or exc}") from None
+
     unix = Path(args.unix) if args.unix else None
     if unix is not None and not unix.resolve().parent.is_dir():
         raise CliError(f"--unix {unix}: the directory does not exist")
@@ -147,8 +167,11 @@ def cmd_sim(args: argparse.Namespace) -> int:
         zenoh=not args.no_zenoh,
         zenoh_connect=args.zenoh_connect or [],
         zenoh_listen=args.zenoh_listen or [],
+        zenoh_instance=args.instance,
+        zenoh_scout=args.zenoh_scout,
         state_rate_hz=args.state_rate,
         report_s=0.0 if args.quiet else 10.0,
+        announce=announce,
     )
     server = SitlServer(vehicle, scenario, seed, opts, effect_set=effect_set)
     try:
@@ -158,6 +181,8 @@ def cmd_sim(args: argparse.Namespace) -> int:
         raise CliError(f"cannot listen on {where} ({exc.strerror or exc})") from None
     summary = run_server(server)
     print("heli-sitl sim: summary " + json.dumps(summary), file=sys.stderr, flush=True)
+    if announce is not None:
+        announce({"event": "summary", **summary})
     return 0
 
 
@@ -194,7 +219,7 @@ def cmd_monitor(args: argparse.Namespace) -> int:
         raise CliError(f"--vehicle-id {args.vehicle_id!r}: use letters, digits, '_', '-', '.' or '*'")
     import zenoh
 
-    from heli_sitl.sim.zenoh_pub import zenoh_config
+    from heli_sitl.sim.zenoh_pub import default_endpoint, zenoh_config
 
     zenoh.init_log_from_env_or("error")
     lock = threading.Condition()
@@ -221,7 +246,10 @@ def cmd_monitor(args: argparse.Namespace) -> int:
             lock.notify_all()
 
     try:
-        session = zenoh.open(zenoh_config("peer", args.zenoh_connect, args.zenoh_listen))
+        connect = args.zenoh_connect or (
+            [] if args.zenoh_listen or args.zenoh_scout else [default_endpoint(0)]
+        )
+        session = zenoh.open(zenoh_config("peer", connect, args.zenoh_listen, args.zenoh_scout))
     except Exception as exc:
         raise CliError(f"cannot open a zenoh session ({exc})") from None
     subs = [

@@ -23,14 +23,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from heli_sitl.identify import sweeps
+from heli_sitl.mavlink import dialect as mio
+from heli_sitl.mavlink.dialect import mavlink
 from heli_sitl.model import state as S
 from heli_sitl.model.frames import geodetic_to_ned, ned_to_body, quat_to_euler
 from heli_sitl.model.params import Vehicle
 from heli_sitl.model.trim import trim
 from heli_sitl.recording import Recording, from_model
-from heli_sitl.sim import mavlink_io as mio
-
-mavlink = mio.mavlink
 
 
 @dataclass(frozen=True)

@@ -2,7 +2,8 @@
 
 A hover flight with a pilot-like stabilizing loop (low-gain attitude, velocity and position feedback
 that closes well below the coupled rotor-fuselage modes, as a safety pilot does), gyro and attitude
-sensor noise, light turbulence through the wind entries of the exogenous vector, and an excitation
+sensor noise, light turbulence (the SITL's Dryden model) through the wind entries of the exogenous
+vector, and an excitation
 added to the pilot's commands: frequency sweeps on delta_lat / delta_lon (Tischler & Remple, ch. 5:
 exponential sweep, C1 = 4, C2 = 0.0187) or a constant pedal for the pirouette. Every random source
 is a seeded numpy Generator.
@@ -24,6 +25,7 @@ from heli_sitl.model.integrate import WORK_SHAPE, rk4_step_into
 from heli_sitl.model.params import Vehicle
 from heli_sitl.model.trim import trim
 from heli_sitl.recording import Recording, from_model
+from heli_sitl.sim.environment import dryden_gusts, dryden_w20
 
 
 @dataclass(frozen=True)
@@ -88,8 +90,8 @@ class Conditions:
 
     gyro_noise: float = 0.01  # rad/s on recorded p, q, r
     attitude_noise: float = 0.002  # rad on recorded phi, theta, psi
-    turbulence: float = 0.3  # m/s per NED axis (light)
-    turbulence_tau_s: float = 2.0  # correlation time of the gusts
+    turbulence: float = 0.3  # m/s: horizontal rms of the Dryden gusts at the flight's height (light)
+    turbulence_airspeed: float = 5.0  # m/s: the air carrying the gust field past the vehicle (L / V)
     seed: int = 1
 
 
@@ -137,17 +139,14 @@ def excitation_table(t: np.ndarray, excitations: list[Sweep | Pedal]) -> tuple[n
     return U, hold
 
 
-def turbulence(n: int, dt: float, cond: Conditions, rng: np.random.Generator) -> np.ndarray:
-    """(n, 3) NED gusts: first-order Gauss-Markov per axis with std ``turbulence`` (vertical half)."""
-    a = math.exp(-dt / cond.turbulence_tau_s)
-    b = math.sqrt(1.0 - a * a)
-    sigma = cond.turbulence * np.array([1.0, 1.0, 0.5])
-    w = np.zeros((n, 3))
-    state = rng.standard_normal(3) * sigma
-    for k in range(n):
-        w[k] = state
-        state = a * state + b * sigma * rng.standard_normal(3)
-    return w
+def turbulence(n: int, dt: float, cond: Conditions, rng: np.random.Generator, height_m: float) -> np.ndarray:
+    """(n, 3) NED gusts: the SITL's Dryden turbulence (MIL-F-8785C low altitude,
+    ``environment.dryden_gusts``) at ``height_m``, of horizontal rms ``turbulence``, the gust field
+    carried past at ``turbulence_airspeed`` from the north (u north, v east, w down)."""
+    if cond.turbulence <= 0:
+        return np.zeros((n, 3))
+    W20 = dryden_w20(cond.turbulence, height_m)
+    return dryden_gusts(n, dt, W20, height_m, cond.turbulence_airspeed, rng)
 
 
 @dataclass(frozen=True)
@@ -211,7 +210,7 @@ def fly(vehicle: Vehicle, plan: FlightPlan, altitude: float = 50.0) -> Recording
     )
     cond = plan.conditions
     rng = np.random.default_rng(cond.seed)
-    gusts = turbulence(n, dt, cond, rng)
+    gusts = turbulence(n, dt, cond, rng, altitude)
     gyro = cond.gyro_noise * rng.standard_normal((n, 3))
     att = cond.attitude_noise * rng.standard_normal((n, 3))
     U_ex, hold = excitation_table(t, plan.excitations)

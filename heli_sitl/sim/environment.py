@@ -29,20 +29,38 @@ KNOT = 0.514444  # metres per second per knot
 W20_INTENSITY: dict[str, float] = {"light": 15 * KNOT, "moderate": 30 * KNOT, "severe": 45 * KNOT}
 
 
+@kernel
+def isa_temperature(h_m: float) -> float:
+    """ISA troposphere temperature [K] at geopotential altitude h [m]: T0 - L h."""
+    return ISA_T0 - ISA_LAPSE * h_m
+
+
+@kernel
+def isa_pressure(h_m: float) -> float:
+    """ISA troposphere static pressure [Pa] at geopotential altitude h [m]: p0 (T / T0)^(g0 / (R L))."""
+    return ISA_P0 * ((ISA_T0 - ISA_LAPSE * h_m) / ISA_T0) ** ISA_EXP
+
+
+@kernel
+def isa_altitude(p_pa: float) -> float:
+    """Pressure altitude [m] of a static pressure [Pa] (inverse of :func:`isa_pressure`)."""
+    return ISA_T0 / ISA_LAPSE * (1.0 - (p_pa / ISA_P0) ** (1.0 / ISA_EXP))
+
+
+@kernel
+def isa_pressure_ratio(h_from: float, h_to: float) -> float:
+    """p(h_to) / p(h_from) in the ISA troposphere: (T(h_to) / T(h_from))^(g0 / (R L))."""
+    return ((ISA_T0 - ISA_LAPSE * h_to) / (ISA_T0 - ISA_LAPSE * h_from)) ** ISA_EXP
+
+
 def isa(h_m: float, dT: float = 0.0) -> tuple[float, float, float]:
     """ISA troposphere at geopotential altitude h [m]: (temperature [K], pressure [Pa], density [kg/m^3]).
 
     ``dT`` offsets the temperature (an ISA+dT day) without changing the pressure law.
     """
-    T_std = ISA_T0 - ISA_LAPSE * h_m
-    p = ISA_P0 * (T_std / ISA_T0) ** ISA_EXP
-    T = T_std + dT
+    p = isa_pressure(h_m)
+    T = isa_temperature(h_m) + dT
     return T, p, p / (ISA_R * T)
-
-
-def isa_altitude(p_pa: float) -> float:
-    """Pressure altitude [m] of a static pressure [Pa] (inverse of :func:`isa`)."""
-    return ISA_T0 / ISA_LAPSE * (1.0 - (p_pa / ISA_P0) ** (1.0 / ISA_EXP))
 
 
 def dryden_scales(h_m: float, W20: float) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
@@ -167,6 +185,28 @@ class Dryden:
             self._discretize(max(V, self.V_min), max(h_m, 10.0 * FT))
         else:
             self._refill()
+
+
+def dryden_w20(sigma_uv: float, h_m: float) -> float:
+    """The wind speed at 20 ft W20 [m/s] whose MIL-F-8785C low-altitude horizontal intensity at
+    height ``h_m`` is ``sigma_uv`` [m/s] (:func:`dryden_scales` solved for W20)."""
+    h = min(max(h_m / FT, 10.0), 1000.0)
+    return 10.0 * sigma_uv * (0.177 + 0.000823 * h) ** 0.4
+
+
+def dryden_gusts(
+    n: int, dt: float, W20: float, h_m: float, V: float, rng: np.random.Generator, V_min: float = 1.0
+) -> np.ndarray:
+    """``n`` steps of ``dt`` of the SITL's Dryden turbulence at a constant height ``h_m`` [m] and
+    airspeed ``V`` [m/s]: (n, 3) gusts (u along the mean wind, v to its right, w down) [m/s].
+
+    The same filters and the same draws the SITL flies (:class:`Dryden`), for offline use (flights
+    of the model without the SITL)."""
+    d = Dryden(W20, dt, rng, V_min)
+    out = np.empty((n, 3))
+    for k in range(n):
+        out[k] = d.advance(h_m, V)
+    return out
 
 
 NOISE_BLOCK = 256

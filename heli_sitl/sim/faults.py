@@ -19,6 +19,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from heli_sitl.sim.environment import isa_pressure_ratio
+
 UNITS = ("gps", "accel", "gyro", "mag", "baro")
 TYPES = ("off", "wrong", "stuck")
 VALUE_SIZE = {"gps": 3, "accel": 3, "gyro": 3, "mag": 3, "baro": 1}
@@ -107,8 +109,6 @@ def apply_offset(unit: str, reading: tuple[float, ...], value: tuple[float, ...]
         p_hpa, alt, temp = reading
         dh = value[0]
         # the pressure that the ISA troposphere gives at the shifted altitude
-        T0, L, g, R = 288.15, 0.0065, 9.80665, 287.05287
-        p_new = p_hpa * ((T0 - L * (alt + dh)) / (T0 - L * alt)) ** (g / (R * L))
-        return (p_new, alt + dh, temp)
+        return (p_hpa * isa_pressure_ratio(alt, alt + dh), alt + dh, temp)
     # GPS: reading = (n, e, d, v_n, v_e, v_d), the offset moves the position only
     return tuple(r + v for r, v in zip(reading, value, strict=False)) + reading[len(value) :]

@@ -14,20 +14,29 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from heli_sitl.compiled import kernel
+
 
 @dataclass(frozen=True)
 class RotorConfig:
     run_up_s: float = 8.0
     spool_down_s: float = 12.0
 
+    def steps(self, dt: float) -> tuple[float, float]:
+        """(gain, loss) of the speed ratio in a step of ``dt`` seconds: dt / run_up_s, dt / spool_down_s."""
+        return dt / self.run_up_s, dt / self.spool_down_s
 
-def spool(omega: float, run: bool, dt: float, config: RotorConfig) -> float:
-    """The speed ratio after ``dt`` seconds with the run command ``run``."""
+
+@kernel
+def spool(omega: float, run: bool, gain: float, loss: float) -> float:
+    """The speed ratio one step later with the run command ``run`` (``gain``, ``loss``: the step's
+    :meth:`RotorConfig.steps`)."""
     if run:
-        return min(1.0, omega + dt / config.run_up_s)
-    return max(0.0, omega - dt / config.spool_down_s)
+        return min(1.0, omega + gain)
+    return max(0.0, omega - loss)
 
 
+@kernel
 def cyclic_authority(omega: float) -> float:
     """Fraction of the cyclic servo input that reaches the flapping equations (Eqs 47-48).
 

@@ -24,11 +24,8 @@ from heli_sitl.compiled import kernel
 from heli_sitl.effects import layout as LB
 from heli_sitl.model import state as S
 from heli_sitl.model.frames import home_frame, ned_to_body, ned_to_geodetic_at
-from heli_sitl.sim.environment import ISA_EXP, ISA_LAPSE, ISA_P0, ISA_T0, isa, isa_altitude
-from heli_sitl.sim.mavlink_io import MSG_HIL_SENSOR, mavlink
-from heli_sitl.sim.wire import hil_sensor_frame
-
-SENSOR_CRC_EXTRA = mavlink.MAVLink_hil_sensor_message.crc_extra
+from heli_sitl.sim.environment import isa_altitude, isa_pressure, isa_temperature
+from heli_sitl.sim.messages import hil_sensor_frame
 
 DEG = math.pi / 180.0
 G0 = 9.80665
@@ -211,12 +208,6 @@ def _record_truth(st: np.ndarray, hist: np.ndarray, x: np.ndarray, v_ned: np.nda
 
 
 @kernel
-def _isa_p(h_m: float) -> float:
-    """ISA troposphere static pressure [Pa] at geopotential altitude h [m] (:func:`environment.isa`)."""
-    return ISA_P0 * ((ISA_T0 - ISA_LAPSE * h_m) / ISA_T0) ** ISA_EXP
-
-
-@kernel
 def sensor_frame(
     x: np.ndarray,
     y: np.ndarray,
@@ -270,14 +261,14 @@ def sensor_frame(
             st[ST_CURSOR] = k + 3
     if do_baro:
         h = baro_c[4] - x[S.Z_N]
-        T = ISA_T0 - ISA_LAPSE * h + baro_c[3]
-        p = _isa_p(h)
+        T = isa_temperature(h) + baro_c[3]
+        p = isa_pressure(h)
         k = st[ST_CURSOR]
         baro_c[5] = baro_c[0] * baro_c[5] + baro_c[1] * stream[k]
         p_hpa = p / 100.0 + baro_c[5] + baro_c[2] * stream[k + 1]
         st[ST_CURSOR] = k + 2
         values[9] = p_hpa
-        values[11] = ISA_T0 / ISA_LAPSE * (1.0 - (p_hpa * 100.0 / ISA_P0) ** (1.0 / ISA_EXP))
+        values[11] = isa_altitude(p_hpa * 100.0)
         values[12] = T - 273.15
     values[10] = 0.0
 
@@ -316,9 +307,7 @@ def sensor_message(
         x, y, sbias, v_ned, st, stream, noise, sbuf[S_IMU_BIAS:S_IMU_C], sbuf[S_IMU_C:S_MAG_C],
         sbuf[S_MAG_C:S_BARO_C], sbuf[S_BARO_C:S_VALUES], hist, record, do_mag, do_baro, values,
     )  # fmt: skip
-    return hil_sensor_frame(
-        buf, 0, time_usec, values, fields, seq, sysid, compid, MSG_HIL_SENSOR, SENSOR_CRC_EXTRA, scratch
-    )
+    return hil_sensor_frame(buf, 0, time_usec, values, fields, seq, sysid, compid, scratch)
 
 
 @kernel
@@ -337,7 +326,7 @@ def gps_sample(
     """One GPS report into ``out`` = (measurement time [us], lat [deg], lon [deg], alt [m],
     v_n, v_e, v_d [m/s]): the true NED position and velocity ``delay`` frames old (the delay line
     ``hist``), plus the constant offset, the Gauss-Markov wander (updated in place) and white
-    noise, converted to geodetic (flat earth, ``geo`` as in ``wire.hil_state_quaternion_frame``).
+    noise, converted to geodetic (flat earth, ``geo`` as in ``messages.hil_state_quaternion_frame``).
 
     ``gps_c`` = (a, q, wander sigmas 3, noise sigmas 3, velocity noise sigmas 3, offset 3);
     9 standard normals from the stream: wander 3, position noise 3, velocity noise 3.
@@ -379,7 +368,8 @@ class GpsFix:
 
 
 class Sensors:
-    """All sensors of one vehicle; ``sample_*`` are called by the server at their rates.
+    """All sensors of one vehicle: :meth:`frame` (IMU, magnetometer, barometer) every sensor frame,
+    :meth:`sample_gps` at the GPS rate.
 
     Every draw after the constructor's comes, in the order the sensors ask for them, from one
     stream of standard normals that the Generator fills a block at a time (the same sequence as
@@ -428,7 +418,6 @@ class Sensors:
         self._low = self.STREAM - (self.BLOCK * 12 + 64)  # refill when the cursor passes this
         self._noise = self._stream[: self.BLOCK * 12].reshape(self.BLOCK, 12).copy()
         self._st = np.array([0, self.BLOCK * 12, 0], dtype=np.int64)
-        self.imu_out = np.zeros(6)
         # magnetometer: (field NED, offset, sigma)
         self.mag_field = config.mag.field_ned()
         mag_on = config.mag.turn_on
@@ -548,7 +537,7 @@ class Sensors:
         compid: int,
         scratch: np.ndarray,
     ) -> int:
-        """:meth:`frame` and its HIL_SENSOR (``wire.hil_sensor_frame``) into ``buf`` in one compiled
+        """:meth:`frame` and its HIL_SENSOR (``messages.hil_sensor_frame``) into ``buf`` in one compiled
         call; returns the frame's length."""
         if self._st[ST_CURSOR] > self._low:
             self._refill()
@@ -556,34 +545,6 @@ class Sensors:
             x, y, sensor_bias, v_ned, self._st, self._stream, self._noise, self.buf, record, mag, baro,
             buf, time_usec, fields, seq, sysid, compid, scratch,
         )  # fmt: skip
-
-    # --- IMU ---------------------------------------------------------------------------------
-    def sample_imu(self, accel_true: np.ndarray, gyro_true: np.ndarray) -> np.ndarray:
-        """Accelerometer (0:3) [m/s^2] and gyro (3:6) [rad/s], body axes."""
-        if self._st[ST_CURSOR] > self._low:
-            self._refill()
-        row = _imu_noise_row(self._st, self._stream, self._noise)
-        imu_sample(accel_true, gyro_true, row, self.imu_bias, self._imu_c, self.imu_out)
-        return self.imu_out
-
-    # --- magnetometer -------------------------------------------------------------------------
-    def sample_mag(self, R_n_b: np.ndarray) -> np.ndarray:
-        """Magnetic field in body axes [gauss]; ``R_n_b`` the body-to-NED rotation."""
-        m = R_n_b.T @ self.mag_field + self.mag_offset
-        if self.config.mag.noise > 0:
-            m = m + self.config.mag.noise * self._take(3)
-        return m
-
-    # --- barometer ----------------------------------------------------------------------------
-    def sample_baro(self, alt_msl: float) -> tuple[float, float, float]:
-        """(absolute pressure [hPa], pressure altitude [m], temperature [degC]) at ``alt_msl``."""
-        b = self.config.baro
-        c = self._baro_c
-        T, p, _ = isa(alt_msl, b.temperature_offset)
-        n = self._take(2)
-        c[5] = c[0] * c[5] + c[1] * float(n[0])
-        p_hpa = p / 100.0 + c[5] + b.noise_hpa * float(n[1])
-        return p_hpa, isa_altitude(p_hpa * 100.0), T - 273.15
 
     # --- GPS ------------------------------------------------------------------------------------
     @property

@@ -10,7 +10,6 @@ import dataclasses
 import math
 import signal
 import socket
-import struct
 import sys
 import time
 from dataclasses import dataclass, field
@@ -20,29 +19,25 @@ from typing import Any, TextIO
 import numpy as np
 
 from heli_sitl.effects import EffectSet
+from heli_sitl.mavlink import codecs
+from heli_sitl.mavlink import dialect as D
+from heli_sitl.mavlink.dialect import mavlink
+from heli_sitl.mavlink.framing import pack
+from heli_sitl.mavlink.stream import decode_frame, scan
+from heli_sitl.mavlink.tlog import TlogWriter
 from heli_sitl.model import state as S
 from heli_sitl.model.frames import euler_to_quat, geodetic_to_ned, home_frame, ned_to_geodetic
 from heli_sitl.model.params import Vehicle
 from heli_sitl.recording import from_model, write_csv
-from heli_sitl.sim import mavlink_io as mio
-from heli_sitl.sim import wire
+from heli_sitl.sim import actuators, lockstep, messages
 from heli_sitl.sim.faults import FaultSet
-from heli_sitl.sim.mavlink_io import mavlink
 from heli_sitl.sim.scenario import Scenario
 from heli_sitl.sim.sensors import GpsFix, Sensors
+from heli_sitl.sim.transport import kernel_timeout
 from heli_sitl.sim.vehicle_sim import Effect, VehicleSim
-from heli_sitl.sim.wire import (
-    ACT_NOT_FAST,
-    ACT_STALE,
-    actuator_in,
-    hil_gps_frame,
-    hil_state_quaternion_frame,
-)
 
-_GPS_CRC_EXTRA = mavlink.MAVLink_hil_gps_message.crc_extra
-_ACT_CRC_EXTRA = mavlink.MAVLink_hil_actuator_controls_message.crc_extra
-_STATE_CRC_EXTRA = mavlink.MAVLink_hil_state_quaternion_message.crc_extra
 DEFAULT_STATE_INTERVAL_US = 20000  # HIL_STATE_QUATERNION when asked with interval 0: 50 Hz
+LISTEN_BACKLOG = 64  # connections the kernel queues before the SITL accepts (a connect storm)
 
 
 @dataclass
@@ -62,9 +57,12 @@ class ServerOptions:
     vehicle_id: str = "helion"
     zenoh: bool = True
     zenoh_connect: list[str] = field(default_factory=list)
-    zenoh_listen: list[str] = field(default_factory=list)
+    zenoh_listen: list[str] = field(default_factory=list)  # default: zenoh_pub.default_endpoint(instance)
+    zenoh_instance: int = 0
+    zenoh_scout: bool = False  # multicast scouting (off: loopback peers named by endpoint only)
     state_rate_hz: float = 50.0  # zenoh state, simulated time
     report_s: float = 10.0  # progress line every this many wall seconds (0: none)
+    announce: Any = None  # called with each event dict (listening, client, lockstep, disconnect)
 
 
 STAT_NAMES = (
@@ -113,7 +111,7 @@ class SitlServer:
         self.sensors = Sensors(scenario.sensors, self.period_us, scenario.home, sens_rng)
         self.home = scenario.home
         self.faults = FaultSet(scenario.faults)
-        self.mav = mio.link(options.sysid, options.compid)
+        self.mav = D.link(options.sysid, options.compid)
         self.stats: dict[str, int] = dict.fromkeys(STAT_NAMES, 0)
         sc = scenario.sensors
         self._mag_us = round(1e6 / sc.mag.rate_hz)
@@ -128,8 +126,8 @@ class SitlServer:
         self._next_sim_us = 0
         # inputs as received (after clamping), rotor run after the armed gate
         self.u = self.sim.u  # the servo inputs the vehicle holds
-        self.run_cmd = False
-        self.armed = False
+        self.cmd = np.zeros(1, dtype=actuators.ACTUATOR_STATE)  # run command and armed flag held
+        self._controls = np.zeros(16)  # the last HIL_ACTUATOR_CONTROLS' controls
         self.lockstep = False  # becomes True at the first HIL_ACTUATOR_CONTROLS
         self.last_answered_us = -1
         self.pending: bytes = b""  # the last HIL_SENSOR sent
@@ -141,7 +139,8 @@ class SitlServer:
         self._last_gps_fix = True
         self._out = np.zeros(128, dtype=np.uint8)  # the HIL_SENSOR frame being built
         self._f32 = np.zeros(1, dtype=np.float32)  # scratch of the float32 packing
-        self._io = np.zeros(4, dtype=np.int64)  # wire.actuator_in's results
+        self._frames = np.zeros((64, 2), dtype=np.int64)  # frames found in the received bytes
+        self._rest = b""  # received bytes of a frame not yet complete
         self._geo = home_frame(*scenario.home)
         self._extra: list[bytes] = []  # event messages for the next frame
         self._frame_bufs: list[bytes] = []
@@ -153,20 +152,24 @@ class SitlServer:
         self._cpu_lockstep = -1.0  # process CPU time when lockstep began
         self._report_wall = 0.0
         # recording
-        self.tlog = mio.TlogWriter(options.tlog, int(time.time() * 1e6)) if options.tlog else None
+        self.tlog = TlogWriter(options.tlog, int(time.time() * 1e6)) if options.tlog else None
         self._csv_rows: list[np.ndarray] = []
         if self.tlog is not None:  # the NED origin, for readers of the log (recording.read_tlog)
             lat, lon, alt = scenario.home
             origin = self.mav.gps_global_origin_encode(
                 round(lat * 1e7), round(lon * 1e7), round(alt * 1000), 0
             )
-            self.tlog.write(0, mio.pack(self.mav, origin))
+            self.tlog.write(0, pack(self.mav, origin))
         self.zenoh = None
         if options.zenoh:
-            from heli_sitl.sim.zenoh_pub import ZenohPublisher
+            from heli_sitl.sim.zenoh_pub import LOOPBACK_ANY, ZenohPublisher, default_endpoint
 
-            self.zenoh = ZenohPublisher(options.zenoh_connect, options.zenoh_listen, log=log)
-        wire.warm_up()  # the compiled frame code loaded before the first frame
+            listen = options.zenoh_listen or [default_endpoint(options.zenoh_instance)]
+            fallback = None if options.zenoh_listen else [LOOPBACK_ANY]
+            self.zenoh = ZenohPublisher(
+                options.zenoh_connect, listen, log=log, scout=options.zenoh_scout, fallback_listen=fallback
+            )
+        _warm_up()  # the compiled frame code loaded before the first frame
         self._frame_now()  # the frame at t = 0, ready to send
 
     # --- public ----------------------------------------------------------------------------------
@@ -204,7 +207,7 @@ class SitlServer:
             ls.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
             ls.bind((self.options.host, self.options.port))
             self.port = ls.getsockname()[1]
-        ls.listen(2)
+        ls.listen(LISTEN_BACKLOG)
         self.listener = ls
         return self.port
 
@@ -222,6 +225,11 @@ class SitlServer:
             f"listening on {self.address} (vehicle id {self.options.vehicle_id}, "
             f"seed {self.seed}, speed {self.options.speed or 'max'})"
         )
+        path = self.options.unix_path
+        self._announce(
+            "listening", address=self.address, port=self.port, unix_path=str(path) if path else None,
+            vehicle_id=self.options.vehicle_id, seed=self.seed,
+        )  # fmt: skip
         try:
             while not self._done():
                 if self.sock is None:
@@ -239,6 +247,10 @@ class SitlServer:
     # --- connection handling -----------------------------------------------------------------------
     def _say(self, text: str) -> None:
         print(f"heli-sitl sim: {text}", file=self.log, flush=True)
+
+    def _announce(self, event: str, **fields: Any) -> None:
+        if self.options.announce is not None:
+            self.options.announce({"event": event, "t": self.sim.t_us * 1e-6, **fields})
 
     def _done(self) -> bool:
         d = self.options.duration_s
@@ -267,8 +279,10 @@ class SitlServer:
         conn.settimeout(self.options.resend_s)
         self.sock = conn
         self.stats["connections"] += 1
-        self.mav = mio.link(self.options.sysid, self.options.compid)  # fresh parser state
+        self.mav.seq = 0
+        self._rest = b""  # a fresh stream
         self._say(f"client connected from {addr[0]}:{addr[1]}" if addr else "client connected")
+        self._announce("client", connections=self.stats["connections"])
         self._pace_wall, self._pace_us = time.perf_counter(), self.sim.t_us
         self._send(self._frame_bufs)  # the pending frame at once (frozen time resumes here)
 
@@ -328,6 +342,7 @@ class SitlServer:
     def _lost_client(self) -> None:
         self.stats["disconnects"] += 1
         self._say(f"client disconnected at t = {self.sim.t_us * 1e-6:.3f} s; vehicle frozen")
+        self._announce("disconnect", disconnects=self.stats["disconnects"])
         self._detach()
         self._publish_sim()
 
@@ -335,7 +350,7 @@ class SitlServer:
         """Advance one period per answer to the pending frame; re-send the frame on a silent client."""
         sock = self.sock
         assert sock is not None
-        mio.kernel_timeout(sock, self.options.resend_s)
+        kernel_timeout(sock, self.options.resend_s)
         checks = 0
         t_wall = time.perf_counter()
         while self.sock is sock and not self._done():
@@ -369,14 +384,15 @@ class SitlServer:
         while self.sock is sock and not self.lockstep and not self._done():
             due = self._pace_wall + (self.sim.t_us + self.period_us - self._pace_us) * 1e-6 / speed
             wait = due - time.perf_counter()
-            if wait > 0:
-                sock.settimeout(wait)
-                data = self._recv()
-                if data is None:
-                    return
-                if data:
-                    self._handle(data)
-                    continue
+            # behind the clock (a busy machine), the socket is still read before the next frame:
+            # else a client's answers would never be seen and the SITL would freewheel for ever
+            sock.settimeout(wait if wait > 0 else 0.0)
+            data = self._recv()
+            if data is None:
+                return
+            if data:
+                self._handle(data)
+                continue
             if self.lockstep:
                 return
             self._advance()
@@ -397,80 +413,47 @@ class SitlServer:
 
     # --- incoming messages -------------------------------------------------------------------------
     def _handle(self, data: bytes) -> None:
-        if self.mav.buf_len() == 0:  # the common case: one whole actuator frame, decoded directly
-            code = actuator_in(
-                data, mio.MSG_HIL_ACTUATOR_CONTROLS, _ACT_CRC_EXTRA,
-                self.sim.t_us, self.period_us, self.u, self._io, self._f32,
-            )  # fmt: skip
-            if code != ACT_NOT_FAST:
-                self._on_actuator_frame(code, data)
-                return
-        try:
-            msgs = self.mav.parse_buffer(data)
-        except Exception:  # pymavlink raises on some malformed frames even when robust
-            self.stats["bad_data"] += 1
-            self.mav = mio.link(self.options.sysid, self.options.compid)
-            return
-        if not msgs:
-            return
-        for msg in msgs:
-            mid = msg.get_msgId()
-            if mid == mio.MSG_HIL_ACTUATOR_CONTROLS:
-                self._on_actuator(msg)
-            elif mid == mavlink.MAVLINK_MSG_ID_COMMAND_LONG:
-                self._on_command(msg)
-            elif mid < 0:
-                self.stats["bad_data"] += 1
-            else:
-                self.stats["ignored_messages"] += 1
-            if self.sock is None:
-                return
+        """The frames in the received bytes, in order (``mavlink.stream.scan``); a frame cut at the
+        end waits for the rest."""
+        buf = self._rest + data if self._rest else data
+        arr = np.frombuffer(buf, dtype=np.uint8)
+        frames = self._frames
+        i = 0
+        while True:
+            count, i, bad = scan(arr, i, len(buf), D.CRC_EXTRAS, frames)
+            self.stats["bad_data"] += bad
+            for k in range(count):
+                s, n = int(frames[k, 0]), int(frames[k, 1])
+                mid = (arr[s + 7] | arr[s + 8] << 8 | arr[s + 9] << 16) if arr[s] == 0xFD else arr[s + 5]
+                if mid == D.MSG_HIL_ACTUATOR_CONTROLS and arr[s] == 0xFD:
+                    self._on_actuator(arr, s, buf[s : s + n])
+                elif mid == D.MSG_COMMAND_LONG:
+                    msg = decode_frame(self.mav, buf[s : s + n])
+                    if msg is None:
+                        self.stats["bad_data"] += 1
+                    else:
+                        self._on_command(msg)
+                else:
+                    self.stats["ignored_messages"] += 1
+                if self.sock is None:
+                    self._rest = b""
+                    return
+            if count < frames.shape[0]:
+                break
+        self._rest = buf[i:] if i < len(buf) else b""
 
-    def _on_actuator(self, msg: Any) -> None:
+    def _on_actuator(self, arr: np.ndarray, start: int, frame: bytes) -> None:
+        """A HIL_ACTUATOR_CONTROLS frame: the lockstep rule, then the actuator rules, then a step."""
         if self.tlog is not None:
-            self.tlog.write(self.sim.t_us, msg.get_msgbuf())
-        t = msg.time_usec
-        pending = self.sim.t_us
-        if 0 < t < pending and t % self.period_us == 0 and pending - t <= 1_000_000:
-            # the answer to an older frame (one answered already, or sent while freewheeling)
+            self.tlog.write(self.sim.t_us, frame)
+        t, _, mode = codecs.hil_actuator_controls_unpack(arr, start, self._controls, self._f32)
+        if lockstep.is_stale(t, self.sim.t_us, self.period_us):
             self.stats["stale_answers"] += 1
             return
-        c = msg.controls
-        u = self.u
-        for i in range(4):
-            v = c[i]
-            if not math.isfinite(v):
-                self.stats["nonfinite"] += 1
-            elif v > 1.0 or v < -1.0:
-                self.stats["clamped"] += 1
-                u[i] = 1.0 if v > 1.0 else -1.0
-            else:
-                u[i] = v
-        v = c[4]
-        if math.isfinite(v):
-            self.run_cmd = v >= 0.5
-        else:
-            self.stats["nonfinite"] += 1
-        self.armed = bool(msg.mode & mio.ARMED)
-        self._step()
-
-    def _on_actuator_frame(self, code: int, data: bytes) -> None:
-        """:meth:`_on_actuator` of a frame ``wire.actuator_in`` decoded and applied (``code``)."""
-        if self.tlog is not None:
-            self.tlog.write(self.sim.t_us, data)
-        stats = self.stats
-        if code == ACT_STALE:  # the answer to an older frame (answered already, or sent freewheeling)
-            stats["stale_answers"] += 1
-            return
-        io = self._io
-        nonfinite, clamped, run, mode = io.tolist()
-        if nonfinite:
-            stats["nonfinite"] += nonfinite
-        if clamped:
-            stats["clamped"] += clamped
-        if run >= 0:
-            self.run_cmd = run == 1
-        self.armed = bool(mode & mio.ARMED)
+        actuators.apply_controls(self._controls, mode, self.u, self.cmd)
+        c = self.cmd[0]
+        self.stats["nonfinite"] += int(c["nonfinite"])
+        self.stats["clamped"] += int(c["clamped"])
         self._step()
 
     def _step(self) -> None:
@@ -480,6 +463,7 @@ class SitlServer:
             self._cpu_lockstep = time.process_time()
             self._pace_wall, self._pace_us = time.perf_counter(), self.sim.t_us
             self._say(f"lockstep from t = {self.sim.t_us * 1e-6:.3f} s")
+            self._announce("lockstep")
         self.last_answered_us = self.sim.t_us
         self.stats["lockstep_steps"] += 1
         self._pace()
@@ -500,7 +484,7 @@ class SitlServer:
         elif cmd == mavlink.MAV_CMD_INJECT_FAILURE:
             result = self._inject_failure(msg.param1, msg.param2)
         ack = self.mav.command_ack_encode(cmd, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
-        self._send([mio.pack(self.mav, ack)])
+        self._send([pack(self.mav, ack)])
 
     def _inject_failure(self, unit_id: float, type_id: float) -> int:
         """MAV_CMD_INJECT_FAILURE: OK, OFF, STUCK and WRONG of the five sensor units."""
@@ -524,16 +508,16 @@ class SitlServer:
         if interval_us < 0:
             value: int | None = None
         elif interval_us == 0:
-            value = DEFAULT_STATE_INTERVAL_US if mid == mio.MSG_HIL_STATE_QUATERNION else 200000
+            value = DEFAULT_STATE_INTERVAL_US if mid == D.MSG_HIL_STATE_QUATERNION else 200000
         else:
             value = max(1, round(interval_us / self.period_us)) * self.period_us
-        if mid not in (mio.MSG_HIL_STATE_QUATERNION, mio.MSG_HIL_GPS):
+        if mid not in (D.MSG_HIL_STATE_QUATERNION, D.MSG_HIL_GPS):
             return mavlink.MAV_RESULT_DENIED
         # from the next frame on, on whole multiples of the interval
         first = self.sim.t_us + self.period_us
         if value is not None:
             first = -(-first // value) * value
-        if mid == mio.MSG_HIL_STATE_QUATERNION:
+        if mid == D.MSG_HIL_STATE_QUATERNION:
             self._state_us = value
             self._next["state"] = first
         else:
@@ -556,7 +540,7 @@ class SitlServer:
 
     def _advance(self) -> None:
         sim = self.sim
-        sim.run = self.run_cmd and self.armed  # sim.u is self.u: the inputs are held as received
+        sim.run = bool(actuators.rotor_run(self.cmd))  # sim.u is self.u: the inputs are held as received
         recording = self.options.csv is not None and (sim.frame % self.options.csv_every) == 0
         if recording:
             x_prev, t_prev = sim.x.copy(), sim.t_us
@@ -581,7 +565,7 @@ class SitlServer:
 
     def _statustext(self, text: str, severity: int) -> None:
         self._say(f"t = {self.sim.t_us * 1e-6:.3f} s: {text}")
-        self._extra.append(mio.pack(self.mav, self.mav.statustext_encode(severity, text[:50].encode())))
+        self._extra.append(pack(self.mav, self.mav.statustext_encode(severity, text[:50].encode())))
 
     # --- the outgoing frame --------------------------------------------------------------------------
     def _frame_now(self) -> None:
@@ -598,7 +582,7 @@ class SitlServer:
         if t_us >= nxt["hb"]:
             nxt["hb"] += 1000000
             bufs.append(
-                mio.pack(
+                pack(
                     mav,
                     mav.heartbeat_encode(
                         mavlink.MAV_TYPE_HELICOPTER,
@@ -617,7 +601,9 @@ class SitlServer:
         if t_us >= nxt["rpm"]:
             nxt["rpm"] += 100000
             rpm = sim.omega * sim.vehicle["Omega_mr"] * (30.0 / math.pi)
-            bufs.append(mio.pack_raw_rpm(mav, 0, rpm))
+            n = messages.raw_rpm_frame(self._out, 0, rpm, mav.seq, mav.srcSystem, mav.srcComponent, self._f32)
+            mav.seq = (mav.seq + 1) & 0xFF
+            bufs.append(self._out[:n].tobytes())
         state_link = self._state_us is not None and t_us >= nxt["state"]
         state_log = self.tlog is not None and self._log_truth_us is not None and t_us >= nxt["log"]
         if state_link or state_log:
@@ -631,15 +617,15 @@ class SitlServer:
                 self.tlog.write(t_us, buf)
             if state_log:
                 nxt["log"] += self._log_truth_us  # type: ignore[operator]
-        flags = mio.ACCEL_BITS | mio.GYRO_BITS
+        flags = D.ACCEL_BITS | D.GYRO_BITS
         mag = t_us >= nxt["mag"]
         if mag:
             nxt["mag"] += self._mag_us
-            flags |= mio.MAG_BITS
+            flags |= D.MAG_BITS
         baro = t_us >= nxt["baro"]
         if baro:
             nxt["baro"] += self._baro_us
-            flags |= mio.BARO_BITS
+            flags |= D.BARO_BITS
         if self.faults.any:
             values = sens.frame(x, sim.out, sim.sensor_bias, sim.v_ned_now, not gps_due, mag, baro)
             self.pending = self._faulty_sensor(sim.t, t_us, tuple(values.tolist()), flags)
@@ -662,13 +648,8 @@ class SitlServer:
 
     def _faulty_sensor(self, t: float, t_us: int, values: tuple, flags: int) -> bytes:
         """HIL_SENSOR of the readings ``values`` as the faulty units deliver them at ``t`` [s]."""
-        mav = self.mav
         values, flags = self._faulty(t, values, flags)
-        try:
-            return mio.pack_hil_sensor(mav, t_us, values, flags)
-        except (OverflowError, struct.error):  # a reading beyond float32 (a vehicle far out of its envelope)
-            values = tuple(float(np.clip(v, -3e38, 3e38)) for v in values)
-            return mio.pack_hil_sensor(mav, t_us, values, flags)
+        return codecs.pack_hil_sensor(self.mav, t_us, values, flags)
 
     def _faulty(self, t: float, values: tuple, flags: int) -> tuple[tuple, int]:
         """The HIL_SENSOR values and flags as the faulty units deliver them at ``t``."""
@@ -676,15 +657,15 @@ class SitlServer:
         accel = f.apply("accel", t, values[0:3])
         gyro = f.apply("gyro", t, values[3:6])
         mag, baro = values[6:9], (values[9], values[11], values[12])
-        if flags & mio.MAG_BITS:
+        if flags & D.MAG_BITS:
             mag = f.apply("mag", t, mag)
-        if flags & mio.BARO_BITS:
+        if flags & D.BARO_BITS:
             baro = f.apply("baro", t, baro)
-        for reading, bits in ((accel, mio.ACCEL_BITS), (gyro, mio.GYRO_BITS), (mag, mio.MAG_BITS)):
+        for reading, bits in ((accel, D.ACCEL_BITS), (gyro, D.GYRO_BITS), (mag, D.MAG_BITS)):
             if reading is None:
                 flags &= ~bits
         if baro is None:
-            flags &= ~mio.BARO_BITS
+            flags &= ~D.BARO_BITS
         a = accel or values[0:3]
         g = gyro or values[3:6]
         m = mag or values[6:9]
@@ -721,10 +702,9 @@ class SitlServer:
             )
         vn, ve, vd = fix.vel_ned
         mav = self.mav
-        n = hil_gps_frame(
+        n = messages.hil_gps_frame(
             self._out, 0, fix.time_usec, fix.fix, fix.lat_deg, fix.lon_deg, fix.alt_m, fix.eph_m,
             fix.epv_m, vn, ve, vd, fix.satellites, mav.seq, mav.srcSystem, mav.srcComponent,
-            mio.MSG_HIL_GPS, _GPS_CRC_EXTRA,
         )  # fmt: skip
         mav.seq = (mav.seq + 1) & 0xFF
         return self._out[:n].tobytes()
@@ -743,9 +723,9 @@ class SitlServer:
     def _state_message(self, t_us: int) -> bytes:
         """HIL_STATE_QUATERNION of the true state now (position geodetic, velocity NED, body rates)."""
         sim, mav = self.sim, self.mav
-        n = hil_state_quaternion_frame(
+        n = messages.hil_state_quaternion_frame(
             self._out, 0, t_us, sim.x, sim.v_ned_now, sim.e, sim.accel, self._geo, mav.seq,
-            mav.srcSystem, mav.srcComponent, mio.MSG_HIL_STATE_QUATERNION, _STATE_CRC_EXTRA, self._f32,
+            mav.srcSystem, mav.srcComponent, self._f32,
         )  # fmt: skip
         mav.seq = (mav.seq + 1) & 0xFF
         return self._out[:n].tobytes()
@@ -756,7 +736,8 @@ class SitlServer:
         sim = self.sim
         snap = (
             t_us, sim.x.copy(), self.u.copy(), sim.omega, sim.e[S.WIND_N : S.WIND_D + 1].copy(),
-            sim.on_ground, sim.accel.copy(), v_ned, self.run_cmd and self.armed, self.armed,
+            sim.on_ground, sim.accel.copy(), v_ned, bool(actuators.rotor_run(self.cmd)),
+            bool(self.cmd[0]["armed"]),
         )  # fmt: skip
         home, omega_nom = self.home, float(sim.vehicle["Omega_mr"])
         self.zenoh.offer(
@@ -845,3 +826,24 @@ def run_server(server: SitlServer) -> dict[str, Any]:
     finally:
         for s, h in old.items():
             signal.signal(s, h)
+
+
+def _warm_up() -> None:
+    """Load the compiled code of the per-frame kernels now (from numba's cache, else compiling),
+    so that the first frames of a run are not held up by it: a stall there lets a freewheeling
+    server run ahead of its client's first answer."""
+    buf, f32 = np.zeros(128, dtype=np.uint8), np.zeros(1, dtype=np.float32)
+    cmd, c = np.zeros(1, dtype=actuators.ACTUATOR_STATE), np.zeros(16)
+    received = np.frombuffer(bytes(128), dtype=np.uint8)  # received bytes: a read-only array
+    scan(received, 0, 0, D.CRC_EXTRAS, np.zeros((1, 2), dtype=np.int64))
+    codecs.hil_actuator_controls_unpack(received, 0, c, f32)
+    lockstep.is_stale(0, 0, 4000)
+    actuators.apply_controls(c, 0, np.zeros(4), cmd)
+    actuators.rotor_run(cmd)
+    messages.hil_sensor_frame(buf, 0, 0, np.zeros(13), 0, 0, 1, 1, f32)
+    z3 = np.zeros(3)
+    messages.hil_state_quaternion_frame(
+        buf, 0, 0, np.zeros(S.N_STATES), z3, np.zeros(S.N_EXT), z3, np.ones(5), 0, 1, 1, f32
+    )
+    messages.hil_gps_frame(buf, 0, 0, True, 0.0, 0.0, 0.0, 1.0, 1.0, 0.0, 0.0, 0.0, 10, 0, 1, 1)
+    messages.raw_rpm_frame(buf, 0, 0.0, 0, 1, 1, f32)

@@ -239,15 +239,14 @@ def period_step(
         e[S.WIND_N] = wbuf[W_VALUE]
         e[S.WIND_E] = wbuf[W_VALUE + 1]
         e[S.WIND_D] = wbuf[W_VALUE + 2]
-    omega = buf[R_OMEGA]
-    omega = min(1.0, omega + buf[R_UP]) if run else max(0.0, omega - buf[R_DOWN])
+    omega = rotor.spool(buf[R_OMEGA], run, buf[R_UP], buf[R_DOWN])
     buf[R_OMEGA] = omega
     e[S.OMEGA_RATIO] = omega
     work = buf[F_WORK:F_LEN].reshape((WORK_ROWS, WORK_COLS))
     return step_vehicle(
         z,
         u,
-        omega * omega,
+        rotor.cyclic_authority(omega),
         p,
         e,
         q,
@@ -332,7 +331,7 @@ class VehicleSim:
         rc = config.rotor
         self.buf = np.zeros(F_LEN)  # the arrays below are views of it (offsets F_*)
         self._rot = self.buf[0:F_E]
-        self._rot[:] = (0.0, self.dt / rc.run_up_s, self.dt / rc.spool_down_s, config.skids.height)
+        self._rot[:] = (0.0, *rc.steps(self.dt), config.skids.height)
         self.e = self.buf[F_E:F_OUT_START]
         self.e[:] = S.ext_neutral()
         self.e[S.OMEGA_RATIO] = 0.0
@@ -447,7 +446,7 @@ class VehicleSim:
         """:meth:`advance` with effect objects or actuator delays (step by step in Python)."""
         x = self.x
         t = self.t
-        self.omega = rotor.spool(self.omega, self.run, self.dt, self.config.rotor)
+        self.omega = rotor.spool(self.omega, self.run, self._rot[R_UP], self._rot[R_DOWN])
         e = self.e
         if self.wind.dryden is not None:
             e[S.WIND_N : S.WIND_D + 1] = self.wind.step(-x[S.Z_N] - self.config.skids.height, self.v_ned_now)

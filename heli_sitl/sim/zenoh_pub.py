@@ -15,19 +15,32 @@ import threading
 from collections.abc import Callable
 from typing import Any, TextIO
 
+ZENOH_PORT = 7447  # zenoh's own default port; the SITL of instance N listens on 127.0.0.1:7447 + N
+LOOPBACK_ANY = "tcp/127.0.0.1:0"
+
+
+def default_endpoint(instance: int = 0) -> str:
+    """Where the SITL of ``instance`` listens by default and the monitor connects: loopback only."""
+    return f"tcp/127.0.0.1:{ZENOH_PORT + instance}"
+
 
 def zenoh_config(
-    mode: str = "peer", connect: list[str] | None = None, listen: list[str] | None = None
+    mode: str = "peer",
+    connect: list[str] | None = None,
+    listen: list[str] | None = None,
+    scout: bool = False,
 ) -> Any:
-    """A zenoh configuration: peer mode by default, optional endpoints to connect to and listen on."""
+    """A zenoh configuration: peer mode by default, the endpoints to connect to and listen on, and
+    multicast scouting off unless ``scout`` (without it the session finds only the peers it is told
+    of). With no ``listen`` endpoint it listens on an ephemeral loopback port, never on every
+    interface (zenoh's own default)."""
     import zenoh
 
     cfg = zenoh.Config()
     cfg.insert_json5("mode", json.dumps(mode))
-    if connect:
-        cfg.insert_json5("connect/endpoints", json.dumps(list(connect)))
-    if listen:
-        cfg.insert_json5("listen/endpoints", json.dumps(list(listen)))
+    cfg.insert_json5("connect/endpoints", json.dumps(list(connect or [])))
+    cfg.insert_json5("listen/endpoints", json.dumps(list(listen or [LOOPBACK_ANY])))
+    cfg.insert_json5("scouting/multicast/enabled", json.dumps(bool(scout)))
     return cfg
 
 
@@ -40,11 +53,16 @@ class ZenohPublisher:
         listen: list[str] | None = None,
         maxsize: int = 256,
         log: TextIO = sys.stderr,
+        scout: bool = False,
+        fallback_listen: list[str] | None = None,
     ) -> None:
         self._q: queue.Queue[tuple[str, Callable[[], dict[str, Any]]] | None] = queue.Queue(maxsize=maxsize)
         self._connect = connect
         self._listen = listen
+        self._fallback = fallback_listen
+        self._scout = scout
         self._log = log
+        self.listening: list[str] = []
         self.dropped = 0
         self.published = 0
         self.failed: str | None = None
@@ -86,7 +104,15 @@ class ZenohPublisher:
             import zenoh
 
             zenoh.init_log_from_env_or("error")
-            session = zenoh.open(zenoh_config("peer", self._connect, self._listen))
+            try:
+                session = zenoh.open(zenoh_config("peer", self._connect, self._listen, self._scout))
+                self.listening = list(self._listen or [LOOPBACK_ANY])
+            except Exception:
+                if not self._fallback:
+                    raise
+                # the default endpoint is taken (another SITL of this instance): any loopback port
+                session = zenoh.open(zenoh_config("peer", self._connect, self._fallback, self._scout))
+                self.listening = list(self._fallback)
         except Exception as exc:  # any failure of the optional transport
             self._say_once(f"{type(exc).__name__}: {exc}")
         self._ready.set()

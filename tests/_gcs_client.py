@@ -4,7 +4,6 @@ as a process, and the ground truth it publishes on zenoh."""
 from __future__ import annotations
 
 import json
-import signal
 import socket
 import threading
 import time
@@ -142,7 +141,7 @@ class Run:
         self.proc = self.handle.proc
 
     def stop(self) -> int:
-        return self.handle.terminate(30.0, signal.SIGINT)
+        return self.handle.terminate(30.0)  # as a script stops it (SIGTERM): status 0 (Ctrl-C gives 130)
 
 
 def wait(cond, timeout: float, what: str):

@@ -3,9 +3,10 @@
 Starts ``heli-sitl sim`` (real time by default) and ``heli-autopilot`` as two child processes
 (``heli_sitl.harness.launch``: tied to this process, so a killed ``run`` leaves neither behind),
 prints how to connect a GCS (UDP 14550) and an API client such as MAVSDK (UDP 14540) and where the
-zenoh ground truth is published, shares its console with both, and stops both cleanly on Ctrl-C
-(SIGINT) or SIGTERM. Exit status 0 after a clean stop, 2 when a child fails to start or dies. With
-``--ready-fd FD`` it also writes one JSON line to FD once both run (the ports and the zenoh key).
+zenoh ground truth is published, forwards both consoles, and stops both cleanly on Ctrl-C (SIGINT)
+or SIGTERM. Exit status 0 after a clean stop on SIGTERM, 130 on Ctrl-C (one line: the children's
+stop reports are not forwarded then), 2 when a child fails to start or dies. With ``--ready-fd FD``
+it also writes one JSON line to FD once both run (the ports and the zenoh key).
 """
 
 from __future__ import annotations
@@ -101,6 +102,7 @@ def run(args: Any) -> int:
             f"--instance {n + 1}"
         )
     from heli_sitl.harness.launch import (
+        Forward,
         LaunchError,
         StoppedError,
         announcer,
@@ -135,41 +137,48 @@ def run(args: Any) -> int:
             raise CliError(f"--ready-fd {args.ready_fd}: {exc.strerror or exc}") from None
 
     stopping = threading.Event()
+    received: list[int] = []
 
     def _stop(signum, frame):  # Ctrl-C or SIGTERM: a clean stop of both children
+        received.append(signum)
         stopping.set()
 
     old = {s: signal.signal(s, _stop) for s in (signal.SIGINT, signal.SIGTERM)}
+    console = Forward(sys.stderr)  # both consoles on ours, muted once Ctrl-C asked for one line
     sitl = ap = None
     try:
         try:
             # each child in its own session: Ctrl-C reaches this process only, which stops both in order
             sitl = start_sitl(
-                *sitl_args, port=SITL_PORT, console=sys.stderr, timeout=START_TIMEOUT_S, new_session=True
+                *sitl_args, port=SITL_PORT, console=console, timeout=START_TIMEOUT_S, new_session=True
             )
             # the instance offset is the autopilot's: it is given the base port and the instance
-            ap = start_autopilot(f"127.0.0.1:{SITL_PORT}", *ap_args, console=sys.stderr, new_session=True)
+            ap = start_autopilot(f"127.0.0.1:{SITL_PORT}", *ap_args, console=console, new_session=True)
             wait_connected(sitl, ap, START_TIMEOUT_S, stop=stopping)
         except StoppedError:
-            return 0
+            pass
         except LaunchError as exc:
             raise CliError(str(exc)) from None
-        zenoh_key = None if args.no_zenoh else sitl.vehicle_id
-        print(banner(sitl.port, zenoh_key, n, args.speed, args.gcs_target or []), flush=True)
-        if ready is not None:
-            key = f"heli_sitl/{zenoh_key}/state" if zenoh_key else None
-            ready({"event": "ready", "sitl": sitl.address, "gcs_port": GCS_PORT + n, "api_port": API_PORT + n,
-                   "zenoh_key": key})  # fmt: skip
-        while not stopping.wait(0.2):
-            for child in (sitl, ap):
-                if not child.alive():
-                    raise CliError(f"{child.name} exited (status {child.proc.returncode})")
-        print("heli-sitl run: stopping", flush=True)
-        return 0
+        else:
+            zenoh_key = None if args.no_zenoh else sitl.vehicle_id
+            print(banner(sitl.port, zenoh_key, n, args.speed, args.gcs_target or []), flush=True)
+            if ready is not None:
+                key = f"heli_sitl/{zenoh_key}/state" if zenoh_key else None
+                ready({"event": "ready", "sitl": sitl.address, "gcs_port": GCS_PORT + n,
+                       "api_port": API_PORT + n, "zenoh_key": key})  # fmt: skip
+            while not stopping.wait(0.2):
+                for child in (sitl, ap):
+                    if not child.alive():
+                        raise CliError(f"{child.name} exited (status {child.proc.returncode})")
     finally:
         # the autopilot first (it is the SITL's client), then the SITL (it prints its summary)
+        console.on = not received
         for child in (ap, sitl):
             if child is not None:
                 child.terminate()
         for s, h in old.items():
             signal.signal(s, h)
+    if signal.SIGINT in received:
+        raise KeyboardInterrupt  # heli-sitl: interrupted (status 130)
+    print("heli-sitl run: stopped", flush=True)
+    return 0

@@ -113,15 +113,39 @@ class Child:
             self.proc.wait(10)
 
 
+class Forward:
+    """A console copied line by line to ``target`` (a reader thread) while ``on`` is true: a parent
+    that shares its terminal with its children, and can mute them (e.g. their stop reports)."""
+
+    def __init__(self, target: TextIO) -> None:
+        self.target = target
+        self.on = True
+
+    def copy(self, stream: TextIO) -> None:
+        for line in stream:
+            if self.on:
+                print(line.rstrip("\n"), file=self.target, flush=True)
+
+
 def _spawn(
     name: str,
     cmd: list[str],
-    console: Path | TextIO | None,
+    console: Path | TextIO | Forward | None,
     cpu: int | None,
     pass_fds: Sequence[int] = (),
     new_session: bool = False,
 ) -> Child:
     path: Path | None = None
+    if isinstance(console, Forward):
+        proc = subprocess.Popen(
+            cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+            pass_fds=tuple(pass_fds), preexec_fn=_tie_to_parent(os.getpid(), cpu),
+            start_new_session=new_session,
+        )  # fmt: skip
+        threading.Thread(
+            target=console.copy, args=(proc.stdout,), daemon=True, name=f"{name} console"
+        ).start()
+        return Child(name, proc, None)
     if isinstance(console, str | Path):
         path = Path(console)
         out: Any = open(path, "w")
@@ -211,7 +235,7 @@ def start_announcing(
     name: str,
     module_args: Sequence[str],
     ready: str,
-    console: Path | TextIO | None = None,
+    console: Path | TextIO | Forward | None = None,
     cpu: int | None = None,
     timeout: float = START_TIMEOUT_S,
     new_session: bool = False,
@@ -243,7 +267,7 @@ def start_sitl(
     *args: str,
     port: int = 0,
     unix_path: str | Path | None = None,
-    console: Path | TextIO | None = None,
+    console: Path | TextIO | Forward | None = None,
     cpu: int | None = None,
     timeout: float = START_TIMEOUT_S,
     quiet: bool = True,
@@ -281,7 +305,7 @@ def autopilot_command(sitl: SitlHandle | str, *args: str) -> list[str]:
 def start_autopilot(
     sitl: SitlHandle | str,
     *args: str,
-    console: Path | TextIO | None = None,
+    console: Path | TextIO | Forward | None = None,
     cpu: int | None = None,
     new_session: bool = False,
 ) -> Child:
@@ -348,8 +372,8 @@ def start_pair(
     sitl_args: Sequence[str] = (),
     autopilot_args: Sequence[str] = (),
     unix_path: str | Path | None = None,
-    sitl_console: Path | TextIO | None = None,
-    autopilot_console: Path | TextIO | None = None,
+    sitl_console: Path | TextIO | Forward | None = None,
+    autopilot_console: Path | TextIO | Forward | None = None,
     cpu: int | None = None,
     timeout: float = START_TIMEOUT_S,
 ) -> Pair:

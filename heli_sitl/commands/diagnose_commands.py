@@ -89,4 +89,10 @@ def cmd_diagnose(args: Any) -> int:
                 for k, v in e["parameters"].items()
             )
             print(f"  {e['name']}: {pars}; held-out error -{100 * e['held_out_improvement']:.0f}%")
+        if result["recorded"]["missing"]:
+            print(f"  not recorded: {', '.join(result['recorded']['missing'])}")
+        for c, frac in result["recorded"]["partial"].items():
+            print(f"  recorded in part: {c} ({100 * frac:.0f}% of the rows)")
+        for nj in result["not_judged"]:
+            print(f"  cannot judge {nj['candidate']}: {nj['reason']}")
     return 0

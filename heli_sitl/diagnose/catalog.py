@@ -87,6 +87,117 @@ def parameter_candidate(vehicle, name: str) -> Candidate:
     )
 
 
+# what a candidate needs beyond the required channels (time, inputs, u v w p q r phi theta): per
+# effect, the channels every parameter needs (key None) or one parameter needs
+NEEDS: dict[str, dict[str | None, tuple[str, ...]]] = {
+    "ground_effect": {None: ("z_n",)},
+    "sensor_bias": {
+        "gyro_r_rad_s": ("psi",),  # seen kinematically in psi_dot; in r_dot the integrator absorbs it
+        "accel_x_m_s2": ("a_x",),
+        "accel_y_m_s2": ("a_y",),
+        "accel_z_m_s2": ("a_z",),
+    },
+}
+
+
+@dataclass(frozen=True)
+class NotJudged:
+    """A candidate (or some of its parameters) the recording cannot judge, and why."""
+
+    candidate: str
+    parameters: tuple[str, ...]  # the parameters not judged (all of the candidate's: not judged at all)
+    missing: tuple[str, ...]  # the channels it lacks
+    reason: str
+
+    def as_json(self) -> dict:
+        return {
+            "candidate": self.candidate,
+            "parameters": list(self.parameters),
+            "missing": list(self.missing),
+            "reason": self.reason,
+        }
+
+
+def judgeable(
+    cands: list[Candidate], recorded: dict[str, float], n_segments: int = 1
+) -> tuple[list[Candidate], list[NotJudged]]:
+    """The candidates restricted to what the recording can judge, and what it cannot.
+
+    ``recorded`` gives each optional channel's recorded fraction of the judged rows. A candidate
+    whose needed channel is recorded nowhere is left out (or only the parameters that need it); one
+    recorded over part of the recording is judged there only, and said so. Without a recorded
+    heading the wind is fitted in the frame of the heading integrated from the rates (its direction
+    relative to the heading at the start), which over several segments (each with its own unknown
+    heading) is no steady wind at all."""
+    kept: list[Candidate] = []
+    out: list[NotJudged] = []
+    for c in cands:
+        if c.kind != "effect":
+            kept.append(c)
+            continue
+        needs = NEEDS.get(c.target, {})
+        lacking: dict[str, tuple[str, ...]] = {}
+        for f in c.free:
+            need = needs.get(None, ()) + needs.get(f.name, ())
+            miss = tuple(ch for ch in need if recorded.get(ch, 1.0) <= 0.0)
+            if miss:
+                lacking[f.name] = miss
+        partial = sorted(
+            {
+                ch
+                for f in c.free
+                for ch in needs.get(None, ()) + needs.get(f.name, ())
+                if 0 < recorded.get(ch, 1.0) < 1
+            }
+        )
+        if c.target == "wind" and recorded.get("psi", 1.0) <= 0.0:
+            if n_segments > 1:
+                lacking = {f.name: ("psi",) for f in c.free}
+            else:
+                out.append(
+                    NotJudged(
+                        c.name,
+                        (),
+                        ("psi",),
+                        "its direction: without a recorded heading the wind is fitted in the frame of the "
+                        "heading integrated from the rates (north = the heading at the start)",
+                    )
+                )
+        miss_all = tuple(sorted({ch for m in lacking.values() for ch in m}))
+        if lacking and len(lacking) == len(c.free):
+            out.append(
+                NotJudged(
+                    c.name,
+                    tuple(f.name for f in c.free),
+                    miss_all,
+                    "not judged: needs " + ", ".join(miss_all),
+                )
+            )
+            continue
+        if lacking:
+            out.append(
+                NotJudged(
+                    c.name,
+                    tuple(lacking),
+                    miss_all,
+                    f"{', '.join(lacking)} not judged: need(s) {', '.join(miss_all)}",
+                )
+            )
+            c = Candidate(c.name, c.kind, tuple(f for f in c.free if f.name not in lacking), c.target)
+        for ch in partial:
+            frac = recorded[ch]
+            out.append(
+                NotJudged(
+                    c.name,
+                    (),
+                    (ch,),
+                    f"judged only where {ch} is recorded ({100 * frac:.0f}% of the rows)",
+                )
+            )
+        kept.append(c)
+    return kept, out
+
+
 def all_candidates(vehicle) -> list[Candidate]:
     """Every effect of the catalog, then every vehicle parameter with fitting limits."""
     out = [effect_candidate(n) for n in CATALOG]

@@ -29,7 +29,7 @@ import numpy as np
 from scipy.stats import t as student_t
 
 from heli_sitl import freqresp
-from heli_sitl.diagnose.core import AXES, INPUT_OF_AXIS, Evaluator, ModelSpec, axis_of
+from heli_sitl.diagnose.core import AXES, INPUT_OF_AXIS, Evaluator, ModelSpec, axis_of, runs
 from heli_sitl.model import state as S
 from heli_sitl.recording import INPUT_COLUMNS
 
@@ -79,22 +79,33 @@ class Location:
 
 
 def _regressors(ev: Evaluator) -> np.ndarray:
+    """The black-box regressors, built only on channels recorded on every judged row (the TPP
+    angles and the height are optional)."""
     prep = ev.prep
     X = prep.X
     U = prep.U
+    ok = ev.window_id >= 0
+    names = ["u", "v", "w", "p", "q", "r", "phi", "theta"]
+    if bool(np.all(prep.flap_recorded[ok])):
+        names += ["a_s", "b_s"]
     cols = [np.ones(prep.n)]
-    for name in ("u", "v", "w", "p", "q", "r", "phi", "theta", "a_s", "b_s"):
+    for name in names:
         cols.append(X[:, S.STATE_NAMES.index(name)])
     for i in range(4):
         cols.append(U[:, i])
-        cols.append(np.gradient(U[:, i], prep.t))
+        du = np.zeros(prep.n)
+        for a, b in prep.segments:
+            du[a:b] = np.gradient(U[a:b, i], prep.t[a:b])
+        cols.append(du)
     u, v, w = X[:, S.U], X[:, S.V], X[:, S.W]
     cols += [np.abs(u) * u, np.abs(v) * v, np.abs(w) * w, u * u + v * v]
-    h = np.maximum(-X[:, S.Z_N], 0.05)
-    cols.append(1.0 / (h + 0.3) ** 2)
+    height = prep.regimes.get("height_m")
+    if height is not None and bool(np.all(np.isfinite(height[ok]))):
+        h = np.maximum(np.nan_to_num(height, nan=1e3), 0.05)
+        cols.append(1.0 / (h + 0.3) ** 2)
     cols.append(X[:, S.P] ** 2 + X[:, S.R] ** 2)
     Phi = np.column_stack(cols)
-    sd = Phi.std(axis=0)
+    sd = Phi[ok].std(axis=0) if ok.any() else Phi.std(axis=0)
     sd[sd == 0] = 1.0
     sd[0] = 1.0
     return Phi / sd
@@ -104,16 +115,20 @@ def mismatch_channels(ev: Evaluator, res: np.ndarray) -> tuple[dict, dict, list[
     prep = ev.prep
     Phi = _regressors(ev)
     tr = prep.mask(True)
-    beta, *_ = np.linalg.lstsq(Phi[tr], res[tr], rcond=None)
-    pred = Phi @ beta
     test_w = ~prep.train
     r2, pv, chosen = {}, {}, []
     nC = res.shape[1]
     for c, name in enumerate(prep.channels):
+        rows = tr & prep.valid[:, c]  # each channel's regression on the rows where it is valid
+        if rows.sum() <= Phi.shape[1]:
+            r2[name], pv[name] = 0.0, 1.0
+            continue
+        beta, *_ = np.linalg.lstsq(Phi[rows], res[rows, c], rcond=None)
+        pred = np.where(prep.valid[:, c], Phi @ beta, 0.0)
         before = np.array([np.sum(res[i0:i1, c] ** 2) for i0, i1 in prep.windows])[test_w]
-        after = np.array([np.sum((res[i0:i1, c] - pred[i0:i1, c]) ** 2) for i0, i1 in prep.windows])[test_w]
+        after = np.array([np.sum((res[i0:i1, c] - pred[i0:i1]) ** 2) for i0, i1 in prep.windows])[test_w]
         d = before - after
-        r2[name] = float(1.0 - after.sum() / before.sum())
+        r2[name] = float(1.0 - after.sum() / before.sum()) if before.sum() > 0 else 0.0
         sd = float(np.std(d, ddof=1)) if d.size > 1 else 0.0
         tval = float(np.mean(d) / (sd / math.sqrt(d.size))) if sd > 0 else 0.0
         pv[name] = float(student_t.sf(tval, d.size - 1)) if d.size > 1 else 1.0
@@ -129,8 +144,11 @@ def _regime(ev: Evaluator, energy: np.ndarray) -> tuple[str, dict]:
     best = ("all regimes", 1.0)
     table = {}
     for key, var in prep.regimes.items():
-        v = var[ok]
-        en = energy[ok]
+        known = ok & np.isfinite(var)
+        if known.sum() < 8:
+            continue
+        v = var[known]
+        en = energy[known]
         edges = np.quantile(v, [0.0, 0.25, 0.5, 0.75, 1.0])
         rows = []
         for lo, hi in itertools.pairwise(edges):
@@ -160,6 +178,13 @@ def direct_parts(ev: Evaluator, spec: ModelSpec) -> np.ndarray:
     return out
 
 
+def records(ev: Evaluator, c: int) -> list[tuple[int, int]]:
+    """The row ranges where channel ``c`` is valid on judged windows: the records of a frequency
+    response (never joined across a gap, a segment end or an unrecorded span)."""
+    ok = (ev.window_id >= 0) & ev.prep.valid[:, c]
+    return [(a, b) for a, b in runs(ok) if b - a >= 4 * ev.prep.sg_len]
+
+
 def phase_delay(
     ev: Evaluator, c: int, i: int, model: np.ndarray, direct: np.ndarray, wins: tuple, omega: np.ndarray
 ) -> float | None:
@@ -178,8 +203,15 @@ def phase_delay(
     if i not in keep:
         return None
     y = prep.Y[:, c] - model[:, c] + D.sum(axis=1)
+    recs = records(ev, c)
     try:
-        fr = freqresp.estimate_miso(prep.dt, D[:, keep], y[:, None], windows_s=wins, omega=omega)
+        fr = freqresp.estimate_miso(
+            prep.dt,
+            [D[a:b][:, keep] for a, b in recs],
+            [y[a:b, None] for a, b in recs],
+            windows_s=wins,
+            omega=omega,
+        )
     except ValueError:
         return None
     k = keep.index(i)
@@ -200,12 +232,19 @@ def _band(
     prep = ev.prep
     name = next(c for c in AXES[axis] if c in prep.channels)
     c = prep.channels.index(name)
-    dur = prep.t[-1] - prep.t[0]
+    recs = records(ev, c)
+    if not recs:
+        return None, None, {}
+    dur = max(prep.t[b - 1] - prep.t[a] for a, b in recs)
     wins = tuple(w for w in (4.0, 8.0, 16.0) if w <= dur / 2) or (dur / 3,)
     omega = freqresp.log_grid(2 * math.pi * 2 / max(wins), min(30.0, 0.8 * math.pi / prep.dt), 40)
     try:
         fr = freqresp.estimate_miso(
-            prep.dt, prep.U, np.column_stack([prep.Y[:, c], model[:, c]]), windows_s=wins, omega=omega
+            prep.dt,
+            [prep.U[a:b] for a, b in recs],
+            [np.column_stack([prep.Y[a:b, c], model[a:b, c]]) for a, b in recs],
+            windows_s=wins,
+            omega=omega,
         )
     except ValueError:
         return None, None, {}

@@ -163,6 +163,16 @@ def write_report(diag: Diagnosis, directory: str | Path, recording_name: str) ->
                 f"<td>{100 * e['held_out_improvement']:.0f}%</td></tr>"
             )
         parts.append("</table>")
+    rec = res["recorded"]
+    if rec["missing"] or rec["partial"] or res["not_judged"]:
+        parts.append("<h2>What the recording cannot judge</h2><ul>")
+        if rec["missing"]:
+            parts.append(f"<li>not recorded: {h(', '.join(rec['missing']))}</li>")
+        for c, frac in rec["partial"].items():
+            parts.append(f"<li>recorded in part: {h(c)} ({100 * frac:.0f}% of the rows)</li>")
+        for nj in res["not_judged"]:
+            parts.append(f"<li>{h(nj['candidate'])}: {h(nj['reason'])}</li>")
+        parts.append("</ul>")
     parts.append("<h2>Where the mismatch lives</h2>")
     if diag.location.axes:
         parts.append(

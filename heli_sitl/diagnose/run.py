@@ -5,14 +5,14 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from heli_sitl.diagnose.catalog import Candidate, all_candidates
-from heli_sitl.diagnose.core import Evaluator, ModelSpec, Prepared, prepare
+from heli_sitl.diagnose.catalog import Candidate, NotJudged, all_candidates, judgeable
+from heli_sitl.diagnose.core import ACCEL_CHANNELS, OPTIONAL_STATES, Evaluator, ModelSpec, Prepared, prepare
 from heli_sitl.diagnose.locate import Location, direct_parts, locate, relocate
 from heli_sitl.diagnose.replay import Replays, replay
 from heli_sitl.diagnose.select import Fit, Selector, forward_select
@@ -38,6 +38,7 @@ class Diagnosis:
     after: Replays
     res_base: np.ndarray
     res_final: np.ndarray
+    not_judged: list[NotJudged] = field(default_factory=list)
 
     @property
     def found(self) -> bool:
@@ -62,6 +63,20 @@ class Diagnosis:
                 "before": {"rms": {k: _num(v) for k, v in self.before.rms().items()}},
                 "after": {"rms": {k: _num(v) for k, v in self.after.rms().items()}},
             },
+            "recorded": self.recorded(),
+            "not_judged": [nj.as_json() for nj in self.not_judged],
+        }
+
+    def recorded(self) -> dict[str, Any]:
+        """The optional channels the recording lacks (wholly, or the recorded fraction of those it
+        holds in part), the judged segments and the rows left out of them."""
+        frac = self.prep.recorded
+        names = (*OPTIONAL_STATES, *ACCEL_CHANNELS)
+        return {
+            "missing": [c for c in names if frac.get(c, 0.0) <= 0.0],
+            "partial": {c: round(frac[c], 4) for c in names if 0.0 < frac.get(c, 0.0) < 1.0},
+            "segments": len(self.prep.segments),
+            "rows_not_judged": self.prep.n_dropped,
         }
 
 
@@ -99,6 +114,7 @@ def diagnose(
     cands = candidates if candidates is not None else all_candidates(vehicle)
     present = set(base.effects.names)
     cands = [c for c in cands if c.kind == "parameter" or c.target not in present]
+    cands, not_judged = judgeable(cands, prep.recorded, len(prep.segments))
     selected, rounds = forward_select(sel, base, cands, progress=say)
     final = selected[-1].spec if selected else base
     say("short-horizon replays on the held-out windows")
@@ -110,7 +126,7 @@ def diagnose(
             c for f in selected if f.candidate.kind == "effect" for c in CATALOG[f.candidate.target].channels
         )
         loc = relocate(ev, loc, res0, res1, model0, declared)
-    return Diagnosis(prep, ev, base, final, loc, selected, rounds, before, after, res0, res1)
+    return Diagnosis(prep, ev, base, final, loc, selected, rounds, before, after, res0, res1, not_judged)
 
 
 def _toml_value(v: Any) -> str:

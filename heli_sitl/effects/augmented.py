@@ -275,7 +275,7 @@ def along_recording(
     e0: np.ndarray,
     q: np.ndarray,
     int0: float,
-    filter_flapping: bool = False,
+    flap_recorded: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Model rates at the recorded states (equation error), with the unrecorded states filtered.
 
@@ -285,9 +285,10 @@ def along_recording(
     X (n, 15) are recorded states; their yaw-gyro integrator (Eq 50, not recorded) and the effect
     states are integrated along the recording from ``int0`` and their equilibrium. Returns the
     model's state rates (n, 15), outputs (n, N_OUT), the filtered integrator (n,) and the filtered
-    effect states (n, N_XA). With ``filter_flapping`` the TPP angles a_s, b_s (Eqs 47-48, stable
-    first-order dynamics) are not taken from X (recordings without them) but integrated along the
-    recording as well. Also returned: the TPP angles used (n, 2).
+    effect states (n, N_XA). Where ``flap_recorded`` (n,) is False the TPP angles a_s, b_s (Eqs
+    47-48, stable first-order dynamics) are not taken from X (not recorded there) but integrated
+    along the recording from the last recorded (or zero) values. Also returned: the TPP angles used
+    (n, 2).
     """
     n = X.shape[0]
     XD = np.empty((n, S.N_STATES))
@@ -308,7 +309,10 @@ def along_recording(
     for k in range(n):
         x[:] = X[k]
         x[S.DELTA_PED_INT] = integ
-        if filter_flapping:
+        if flap_recorded[k]:
+            fa = X[k, S.A_S]
+            fb = X[k, S.B_S]
+        else:
             x[S.A_S] = fa
             x[S.B_S] = fb
         aug_derivatives(x, xa, Uh[k], p, e0, q, xd, ad, out, work)
@@ -342,7 +346,6 @@ def along_recording(
                     xa[i] = target + (xa[i] - target) * np.exp(-h / tau)
                 else:
                     xa[i] += h * ad[i]
-            if filter_flapping:
-                fa += h * xd[S.A_S]
-                fb += h * xd[S.B_S]
+            fa += h * xd[S.A_S]
+            fb += h * xd[S.B_S]
     return XD, OUT, INT, XA, FL

@@ -13,6 +13,7 @@ import numpy as np
 from scipy.linalg import expm
 
 from heli_sitl.compiled import kernel
+from heli_sitl.sim.layout import Record
 
 # ISA (ICAO Doc 7488) troposphere constants
 ISA_T0 = 288.15  # sea-level temperature [K]
@@ -125,18 +126,20 @@ class Dryden:
         # all numbers of the filters in one array (fewer arguments to pass the compiled step),
         # these views of it updated in place: the discretization (Ad, the noise factor Lq, C',
         # the sigmas, the (V, h) it was made for, V = 0: none yet), the state and the gusts
-        self.buf = np.zeros(D_LEN)
-        self._Ad = self.buf[D_AD:D_LQ].reshape(5, 5)
+        self.rec = DRYDEN.new()  # read by name; the views below are of it
+        self.buf = DRYDEN.flat(self.rec)
+        r = self.rec
+        self._Ad = r["Ad"][0]
         self._Ad[:] = np.eye(5)
-        self._Lq = self.buf[D_LQ:D_C].reshape(5, 5)
-        self._C = self.buf[D_C:D_SIGMA].reshape(3, 5)
-        self._sigma = self.buf[D_SIGMA:D_KEY]
-        self._key = self.buf[D_KEY:D_X]
-        self.state = self.buf[D_X:D_GUST]
+        self._Lq = r["Lq"][0]
+        self._C = r["C"][0]
+        self._sigma = r["sigma"][0]
+        self._key = r["key"][0]
+        self.state = r["x"][0]
         # white noise drawn a block at a time (the same sequence); _st[0] the row used next
         self._noise = np.zeros((NOISE_BLOCK, 5))
         self._st = np.array([NOISE_BLOCK], dtype=np.int64)
-        self.gust = self.buf[D_GUST:D_LEN]
+        self.gust = r["gust"][0]
 
     def _discretize(self, V: float, h: float) -> None:
         L, sigma = dryden_scales(h, self.W20)
@@ -211,10 +214,12 @@ def dryden_gusts(
 
 NOISE_BLOCK = 256
 DRYDEN_OK, DRYDEN_DISCRETIZE, DRYDEN_NOISE = 0, 1, 2
-# offsets in Dryden.buf: Ad (5x5), Lq (5x5), C' (3x5), sigma (3), key (2), state (5), gust (3)
-D_AD, D_LQ, D_C, D_SIGMA, D_KEY, D_X, D_GUST, D_LEN = 0, 25, 50, 65, 68, 70, 75, 78
-# offsets in Wind.buf: steady wind (3), gust axes (cos, sin) (2), the wind now (3)
-W_STEADY, W_AXES, W_VALUE, W_LEN = 0, 3, 5, 8
+# the Dryden filters' numbers: the discretization (Ad, the noise factor Lq, C', the sigmas, the
+# (V, h) it was made for), the state x and the gusts; the wind's: steady (NED), the gust axes
+# (cos, sin of the mean wind's direction), the wind now (NED)
+DRYDEN = Record("Dryden", Ad=(5, 5), Lq=(5, 5), C=(3, 5), sigma=3, key=2, x=5, gust=3)
+WIND = Record("Wind", steady=3, axes=2, value=3)
+DF, WF = DRYDEN.offsets, WIND.offsets
 
 
 @kernel
@@ -292,17 +297,19 @@ class Wind:
 
     def __init__(self, config: WindConfig, dt: float, rng: np.random.Generator) -> None:
         self.config = config
-        self.buf = np.zeros(W_LEN)  # steady, axes and value below are views of it
-        self.steady = self.buf[W_STEADY:W_AXES]
+        self.rec = WIND.new()  # read by name; steady, axes and value below are views of it
+        self.buf = WIND.flat(self.rec)
+        r = self.rec
+        self.steady = r["steady"][0]
         self.steady[:] = np.asarray(config.steady_ned, dtype=float)
         self.dryden = Dryden(config.turbulence_W20, dt, rng) if config.turbulence_W20 > 0 else None
         self.gust_axes = self.dryden.gust if self.dryden is not None else np.array([0.0, 0.0, 0.0])
-        self.value = self.buf[W_VALUE:W_LEN]  # NED [m/s], updated in place
+        self.value = r["value"][0]  # NED [m/s], updated in place
         self.value[:] = self.steady
         # the gust axes: u_g along the mean wind (the air's motion over the ground), else north
         st = self.steady
         chi = math.atan2(st[1], st[0]) if (st[0] or st[1]) else 0.0
-        self.axes = self.buf[W_AXES:W_VALUE]
+        self.axes = r["axes"][0]
         self.axes[:] = (math.cos(chi), math.sin(chi))
 
     def step(self, height_m: float, v_ned: np.ndarray) -> np.ndarray:
@@ -373,7 +380,9 @@ def wind_step_buf(
 ) -> int:
     """:func:`wind_step` on the arrays of ``Dryden.buf`` (``dbuf``) and ``Wind.buf`` (``wbuf``)."""
     return wind_step(
-        dbuf[D_AD:D_LQ].reshape((5, 5)), dbuf[D_LQ:D_C].reshape((5, 5)), dbuf[D_C:D_SIGMA].reshape((3, 5)),
-        dbuf[D_SIGMA:D_KEY], noise, st, dbuf[D_KEY:D_X], V_min, dbuf[D_X:D_GUST], dbuf[D_GUST:D_LEN],
-        wbuf[W_STEADY:W_AXES], wbuf[W_AXES:W_VALUE], wbuf[W_VALUE:W_LEN], height_m, v_ned,
+        dbuf[DF.Ad : DF.Ad + 25].reshape((5, 5)), dbuf[DF.Lq : DF.Lq + 25].reshape((5, 5)),
+        dbuf[DF.C : DF.C + 15].reshape((3, 5)), dbuf[DF.sigma : DF.sigma + 3], noise, st,
+        dbuf[DF.key : DF.key + 2], V_min, dbuf[DF.x : DF.x + 5], dbuf[DF.gust : DF.gust + 3],
+        wbuf[WF.steady : WF.steady + 3], wbuf[WF.axes : WF.axes + 2], wbuf[WF.value : WF.value + 3],
+        height_m, v_ned,
     )  # fmt: skip

@@ -25,6 +25,7 @@ from heli_sitl.effects import layout as LB
 from heli_sitl.model import state as S
 from heli_sitl.model.frames import home_frame, ned_to_body, ned_to_geodetic_at
 from heli_sitl.sim.environment import isa_altitude, isa_pressure, isa_temperature
+from heli_sitl.sim.layout import Record
 from heli_sitl.sim.messages import hil_sensor_frame
 
 DEG = math.pi / 180.0
@@ -156,6 +157,30 @@ class SensorConfig:
     gps_outages: tuple[Outage, ...] = ()
 
 
+# the sensors' numbers, read by name from Python and by offset in the kernels (heli_sitl.sim.layout):
+# the IMU's white-noise sigmas per sample, Gauss-Markov coefficients (b <- a b + q n) and turn-on
+# biases (accel then gyro); the magnetometer's NED field, offset and noise [gauss]; the barometer's
+# drift coefficients, noise [hPa], ISA + dT day, home altitude [m] and drift state [hPa]; the GPS
+# wander coefficients (for a unit sigma), the sigmas of the wander, position and velocity noise per
+# axis (N, E, D) and the constant offset [m]
+IMU_CONSTANTS = Record(
+    "ImuConstants", accel_sigma=1, gyro_sigma=1, accel_a=1, accel_q=1, gyro_a=1, gyro_q=1, turn_on=6
+)
+MAG_CONSTANTS = Record("MagConstants", field=3, offset=3, sigma=1)
+BARO_STATE = Record("BaroState", a=1, q=1, sigma=1, dT=1, home_alt=1, drift=1)
+GPS_CONSTANTS = Record("GpsConstants", a=1, q=1, wander_sigma=3, noise_sigma=3, vel_sigma=3, offset=3)
+# Sensors.buf: the Gauss-Markov IMU biases (accel, gyro), the records above, the readings of the
+# last frame (HIL_SENSOR's 13 values, xacc .. temperature); the GPS delay line follows it
+SENSORS = Record(
+    "Sensors", imu_bias=6, imu=IMU_CONSTANTS.size, mag=MAG_CONSTANTS.size, baro=BARO_STATE.size, values=13
+)
+# the counters: the IMU noise row used next, the stream's cursor, the truth rows recorded
+COUNTERS = Record("SensorCounters", np.int64, row=1, cursor=1, truth=1)
+IC, MC, BC, GC = IMU_CONSTANTS.offsets, MAG_CONSTANTS.offsets, BARO_STATE.offsets, GPS_CONSTANTS.offsets
+SN, CN = SENSORS.offsets, COUNTERS.offsets
+N_SENSORS, N_IMU_C, N_MAG_C, N_BARO = SENSORS.size, IMU_CONSTANTS.size, MAG_CONSTANTS.size, BARO_STATE.size
+
+
 @kernel
 def imu_sample(
     acc: np.ndarray,
@@ -167,44 +192,39 @@ def imu_sample(
 ) -> None:
     """One IMU sample into ``out`` (accel 0:3, gyro 3:6); updates the Gauss-Markov ``bias`` (6).
 
-    ``noise`` holds 12 standard normal draws; ``c`` = (sigma_acc, sigma_gyr, a_acc, q_acc, a_gyr,
-    q_gyr) followed by the turn-on biases (6).
+    ``noise`` holds 12 standard normal draws; ``c`` is an ``IMU_CONSTANTS`` record.
     """
     for i in range(3):
-        bias[i] = c[2] * bias[i] + c[3] * noise[6 + i]
-        bias[3 + i] = c[4] * bias[3 + i] + c[5] * noise[9 + i]
-        out[i] = acc[i] + c[6 + i] + bias[i] + c[0] * noise[i]
-        out[3 + i] = gyr[i] + c[9 + i] + bias[3 + i] + c[1] * noise[3 + i]
-
-
-# the counters of Sensors._st: IMU noise row used next, stream cursor, truth rows recorded
-ST_ROW, ST_CURSOR, ST_TRUTH = 0, 1, 2
+        bias[i] = c[IC.accel_a] * bias[i] + c[IC.accel_q] * noise[6 + i]
+        bias[3 + i] = c[IC.gyro_a] * bias[3 + i] + c[IC.gyro_q] * noise[9 + i]
+        out[i] = acc[i] + c[IC.turn_on + i] + bias[i] + c[IC.accel_sigma] * noise[i]
+        out[3 + i] = gyr[i] + c[IC.turn_on + 3 + i] + bias[3 + i] + c[IC.gyro_sigma] * noise[3 + i]
 
 
 @kernel
 def _imu_noise_row(st: np.ndarray, stream: np.ndarray, noise: np.ndarray) -> np.ndarray:
     """The IMU's next row of 12 standard normals; a spent block is refilled from the stream."""
     block = noise.shape[0]
-    if st[ST_ROW] == block:
-        k = st[ST_CURSOR]
+    if st[CN.row] == block:
+        k = st[CN.cursor]
         flat = noise.reshape(block * 12)
         for i in range(block * 12):
             flat[i] = stream[k + i]
-        st[ST_CURSOR] = k + block * 12
-        st[ST_ROW] = 0
-    row = noise[st[ST_ROW]]
-    st[ST_ROW] += 1
+        st[CN.cursor] = k + block * 12
+        st[CN.row] = 0
+    row = noise[st[CN.row]]
+    st[CN.row] += 1
     return row
 
 
 @kernel
 def _record_truth(st: np.ndarray, hist: np.ndarray, x: np.ndarray, v_ned: np.ndarray) -> None:
     """This frame's true NED position (x[0:3]) and velocity into the GPS delay line."""
-    i = st[ST_TRUTH] % hist.shape[0]
+    i = st[CN.truth] % hist.shape[0]
     for k in range(3):
         hist[i, k] = x[k]
         hist[i, 3 + k] = v_ned[k]
-    st[ST_TRUTH] += 1
+    st[CN.truth] += 1
 
 
 @kernel
@@ -232,11 +252,10 @@ def sensor_frame(
     delay line; the IMU (true specific force ``y[O_A_X:O_A_Z+1]`` and body rates ``x[P:R+1]``,
     plus the ``sensor_bias`` effect's ``sbias``, then white noise, Gauss-Markov and turn-on
     biases); if ``do_mag`` the magnetometer (the NED field rotated into body axes by the 3-2-1
-    Euler angles, Eq 2, plus the offset and white noise ``mag_c[6]`` [gauss]); if ``do_baro`` the
-    barometer (ISA pressure at ``baro_c[4]`` - z [m], plus the Gauss-Markov drift and white
-    noise [hPa]). Magnetometer and barometer readings not due keep their last values.
-    ``mag_c`` = (field NED 3, offset 3, sigma); ``baro_c`` = (a, q, sigma, dT, home altitude,
-    drift state).
+    Euler angles, Eq 2, plus the offset and white noise [gauss]); if ``do_baro`` the barometer
+    (ISA pressure at the home altitude - z [m], plus the Gauss-Markov drift and white noise
+    [hPa]). Magnetometer and barometer readings not due keep their last values. ``imu_c``,
+    ``mag_c``, ``baro_c``: ``IMU_CONSTANTS``, ``MAG_CONSTANTS`` and ``BARO_STATE`` records.
     """
     if record:
         _record_truth(st, hist, x, v_ned)
@@ -250,32 +269,28 @@ def sensor_frame(
     imu_sample(acc, gyr, row, imu_bias, imu_c, out)
     if do_mag:
         # the earth field in body axes, R_n_b^T f (R_n_b of Eq 2, body to NED)
-        m0, m1, m2 = ned_to_body(mag_c[0], mag_c[1], mag_c[2], x[S.PHI], x[S.THETA], x[S.PSI])
-        values[6] = m0 + mag_c[3]
-        values[7] = m1 + mag_c[4]
-        values[8] = m2 + mag_c[5]
-        if mag_c[6] > 0:
-            k = st[ST_CURSOR]
+        f = MC.field
+        m0, m1, m2 = ned_to_body(mag_c[f], mag_c[f + 1], mag_c[f + 2], x[S.PHI], x[S.THETA], x[S.PSI])
+        values[6] = m0 + mag_c[MC.offset]
+        values[7] = m1 + mag_c[MC.offset + 1]
+        values[8] = m2 + mag_c[MC.offset + 2]
+        if mag_c[MC.sigma] > 0:
+            k = st[CN.cursor]
             for i in range(3):
-                values[6 + i] = values[6 + i] + mag_c[6] * stream[k + i]
-            st[ST_CURSOR] = k + 3
+                values[6 + i] = values[6 + i] + mag_c[MC.sigma] * stream[k + i]
+            st[CN.cursor] = k + 3
     if do_baro:
-        h = baro_c[4] - x[S.Z_N]
-        T = isa_temperature(h) + baro_c[3]
+        h = baro_c[BC.home_alt] - x[S.Z_N]
+        T = isa_temperature(h) + baro_c[BC.dT]
         p = isa_pressure(h)
-        k = st[ST_CURSOR]
-        baro_c[5] = baro_c[0] * baro_c[5] + baro_c[1] * stream[k]
-        p_hpa = p / 100.0 + baro_c[5] + baro_c[2] * stream[k + 1]
-        st[ST_CURSOR] = k + 2
+        k = st[CN.cursor]
+        baro_c[BC.drift] = baro_c[BC.a] * baro_c[BC.drift] + baro_c[BC.q] * stream[k]
+        p_hpa = p / 100.0 + baro_c[BC.drift] + baro_c[BC.sigma] * stream[k + 1]
+        st[CN.cursor] = k + 2
         values[9] = p_hpa
         values[11] = isa_altitude(p_hpa * 100.0)
         values[12] = T - 273.15
     values[10] = 0.0
-
-
-# offsets in Sensors.buf: IMU Gauss-Markov biases (6), IMU constants (12), magnetometer (7),
-# barometer (6), the readings (13), the GPS delay line (rows of 6)
-S_IMU_BIAS, S_IMU_C, S_MAG_C, S_BARO_C, S_VALUES, S_HIST = 0, 6, 18, 25, 31, 44
 
 
 @kernel
@@ -299,13 +314,14 @@ def sensor_message(
     compid: int,
     scratch: np.ndarray,
 ) -> int:
-    """:func:`sensor_frame` on the arrays of ``Sensors.buf`` (``sbuf``, offsets ``S_*``), then its
-    HIL_SENSOR frame at ``buf[0:]``; returns the frame length."""
-    values = sbuf[S_VALUES:S_HIST]
-    hist = sbuf[S_HIST:].reshape(((sbuf.shape[0] - S_HIST) // 6, 6))
+    """:func:`sensor_frame` on the arrays of ``Sensors.buf`` (``sbuf``: a ``SENSORS`` record, then
+    the GPS delay line), then its HIL_SENSOR frame at ``buf[0:]``; returns the frame length."""
+    values = sbuf[SN.values : SN.values + 13]
+    hist = sbuf[N_SENSORS:].reshape(((sbuf.shape[0] - N_SENSORS) // 6, 6))
     sensor_frame(
-        x, y, sbias, v_ned, st, stream, noise, sbuf[S_IMU_BIAS:S_IMU_C], sbuf[S_IMU_C:S_MAG_C],
-        sbuf[S_MAG_C:S_BARO_C], sbuf[S_BARO_C:S_VALUES], hist, record, do_mag, do_baro, values,
+        x, y, sbias, v_ned, st, stream, noise, sbuf[SN.imu_bias : SN.imu_bias + 6],
+        sbuf[SN.imu : SN.imu + N_IMU_C], sbuf[SN.mag : SN.mag + N_MAG_C],
+        sbuf[SN.baro : SN.baro + N_BARO], hist, record, do_mag, do_baro, values,
     )  # fmt: skip
     return hil_sensor_frame(buf, 0, time_usec, values, fields, seq, sysid, compid, scratch)
 
@@ -328,21 +344,23 @@ def gps_sample(
     ``hist``), plus the constant offset, the Gauss-Markov wander (updated in place) and white
     noise, converted to geodetic (flat earth, ``geo`` as in ``messages.hil_state_quaternion_frame``).
 
-    ``gps_c`` = (a, q, wander sigmas 3, noise sigmas 3, velocity noise sigmas 3, offset 3);
-    9 standard normals from the stream: wander 3, position noise 3, velocity noise 3.
+    ``gps_c``: a ``GPS_CONSTANTS`` record; 9 standard normals from the stream: wander 3, position
+    noise 3, velocity noise 3.
     """
     n = hist.shape[0]
-    hist_n = st[ST_TRUTH]
+    hist_n = st[CN.truth]
     lag = min(delay, hist_n - 1)
     row = (hist_n - 1 - lag) % n
     out[0] = max(0, t_us - lag * period_us)
-    k = st[ST_CURSOR]
-    st[ST_CURSOR] = k + 9
+    k = st[CN.cursor]
+    st[CN.cursor] = k + 9
     pos = np.empty(3)
     for i in range(3):
-        wander[i] = gps_c[0] * wander[i] + gps_c[1] * gps_c[2 + i] * stream[k + i]
-        pos[i] = hist[row, i] + gps_c[11 + i] + wander[i] + gps_c[5 + i] * stream[k + 3 + i]
-        out[4 + i] = hist[row, 3 + i] + gps_c[8 + i] * stream[k + 6 + i]
+        wander[i] = gps_c[GC.a] * wander[i] + gps_c[GC.q] * gps_c[GC.wander_sigma + i] * stream[k + i]
+        pos[i] = (
+            hist[row, i] + gps_c[GC.offset + i] + wander[i] + gps_c[GC.noise_sigma + i] * stream[k + 3 + i]
+        )
+        out[4 + i] = hist[row, 3 + i] + gps_c[GC.vel_sigma + i] * stream[k + 6 + i]
     out[1], out[2], out[3] = ned_to_geodetic_at(pos[0], pos[1], pos[2], geo)
 
 
@@ -399,17 +417,7 @@ class Sensors:
         turn_on = np.concatenate(
             [rng.normal(0.0, imu.accel_turn_on, 3), rng.normal(0.0, imu.gyro_turn_on, 3)]
         )
-        self._imu_c = np.concatenate(
-            [
-                [
-                    imu.accel_noise_density * math.sqrt(imu.rate_hz),
-                    imu.gyro_noise_density * math.sqrt(imu.rate_hz),
-                ],
-                [a_a, q_a, a_g, q_g],
-                turn_on,
-            ]
-        )
-        self.imu_bias = np.concatenate(
+        imu_bias = np.concatenate(
             [rng.normal(0.0, imu.accel_bias_instability, 3), rng.normal(0.0, imu.gyro_bias_instability, 3)]
         )
         # the stream of standard normals; its first block is the IMU's first
@@ -417,48 +425,52 @@ class Sensors:
         rng.standard_normal(out=self._stream)
         self._low = self.STREAM - (self.BLOCK * 12 + 64)  # refill when the cursor passes this
         self._noise = self._stream[: self.BLOCK * 12].reshape(self.BLOCK, 12).copy()
-        self._st = np.array([0, self.BLOCK * 12, 0], dtype=np.int64)
-        # magnetometer: (field NED, offset, sigma)
-        self.mag_field = config.mag.field_ned()
+        self.counters = COUNTERS.new()  # read by name; _st is the kernels' view
+        self.counters["cursor"] = self.BLOCK * 12
+        self._st = COUNTERS.flat(self.counters)
         mag_on = config.mag.turn_on
-        self.mag_offset = mag_on * self._take(3) if mag_on > 0 else np.zeros(3)
-        self._mag_c = np.concatenate([self.mag_field, self.mag_offset, [config.mag.noise]])
-        # barometer: (a, q, sigma, dT, home altitude, drift)
+        mag_offset = mag_on * self._take(3) if mag_on > 0 else np.zeros(3)
         baro_a, baro_q = _gm(config.baro.drift_tau, config.baro.drift_hpa, 1.0 / config.baro.rate_hz)
         drift = config.baro.drift_hpa * float(self._take(1)[0]) if config.baro.drift_hpa > 0 else 0.0
-        self._baro_c = np.array(
-            [baro_a, baro_q, config.baro.noise_hpa, config.baro.temperature_offset, home[2], drift]
-        )
-        # the readings of the last frame (xacc .. temperature, HIL_SENSOR's order)
-        self.values = np.zeros(13)
         # GPS: delay line of the true position/velocity, one row per sensor frame
         g = config.gps
         self.gps_delay = max(0, round(g.latency_s / dt))
-        self._hist = np.zeros((self.gps_delay + 1, 6))
-        self.gps_a, q = _gm(g.wander_tau, 1.0, 1.0 / g.rate_hz)
-        self.gps_q = q
+        # the numbers of the compiled frame in one array (fewer arguments to pass it): the SENSORS
+        # record (read here by name) and after it the GPS delay line
+        self.buf = np.zeros(SENSORS.size + (self.gps_delay + 1) * 6)
+        self.rec = self.buf[: SENSORS.size].view(SENSORS.dtype)
+        r = self.rec
+        self.imu_bias = r["imu_bias"][0]
+        self.imu_bias[:] = imu_bias
+        self._imu_c = r["imu"][0]
+        c = self._imu_c.view(IMU_CONSTANTS.dtype)
+        c["accel_sigma"] = imu.accel_noise_density * math.sqrt(imu.rate_hz)
+        c["gyro_sigma"] = imu.gyro_noise_density * math.sqrt(imu.rate_hz)
+        c["accel_a"], c["accel_q"], c["gyro_a"], c["gyro_q"] = a_a, q_a, a_g, q_g
+        c["turn_on"] = turn_on
+        self._mag_c = r["mag"][0]
+        m = self._mag_c.view(MAG_CONSTANTS.dtype)
+        m["field"], m["offset"], m["sigma"] = config.mag.field_ned(), mag_offset, config.mag.noise
+        self.mag_field, self.mag_offset = m["field"][0], m["offset"][0]
+        self._baro_c = r["baro"][0]
+        self.baro = self._baro_c.view(BARO_STATE.dtype)
+        b = self.baro
+        b["a"], b["q"], b["sigma"] = baro_a, baro_q, config.baro.noise_hpa
+        b["dT"], b["home_alt"], b["drift"] = config.baro.temperature_offset, home[2], drift
+        self.values = r["values"][0]  # the readings of the last frame (xacc .. temperature)
+        self._hist = self.buf[SENSORS.size :].reshape(self.gps_delay + 1, 6)
+        self.gps_a, self.gps_q = _gm(g.wander_tau, 1.0, 1.0 / g.rate_hz)
         self.gps_wander = self._take(3) * np.array([g.wander_h, g.wander_h, g.wander_v])
-        self.gps_offset = self._take(3) * np.array([g.offset_h, g.offset_h, g.offset_v])
-        self._gps_c = np.concatenate(
-            [
-                [self.gps_a, self.gps_q, g.wander_h, g.wander_h, g.wander_v, g.noise_h, g.noise_h, g.noise_v],
-                [g.vel_noise_h, g.vel_noise_h, g.vel_noise_v],
-                self.gps_offset,
-            ]
-        )
+        self._gps_c = np.zeros(GPS_CONSTANTS.size)
+        gc = self._gps_c.view(GPS_CONSTANTS.dtype)
+        gc["a"], gc["q"] = self.gps_a, self.gps_q
+        gc["wander_sigma"] = (g.wander_h, g.wander_h, g.wander_v)
+        gc["noise_sigma"] = (g.noise_h, g.noise_h, g.noise_v)
+        gc["vel_sigma"] = (g.vel_noise_h, g.vel_noise_h, g.vel_noise_v)
+        gc["offset"] = self._take(3) * np.array([g.offset_h, g.offset_h, g.offset_v])
+        self.gps_offset = gc["offset"][0]
         self.geo = home_frame(*home)
         self._gps_out = np.zeros(7)
-        # the IMU, magnetometer and barometer numbers and the delay line in one array (fewer
-        # arguments to pass the compiled frame), the attributes views of it (offsets S_*)
-        self.buf = np.concatenate(
-            [self.imu_bias, self._imu_c, self._mag_c, self._baro_c, self.values, self._hist.ravel()]
-        )
-        self.imu_bias = self.buf[S_IMU_BIAS:S_IMU_C]
-        self._imu_c = self.buf[S_IMU_C:S_MAG_C]
-        self._mag_c = self.buf[S_MAG_C:S_BARO_C]
-        self._baro_c = self.buf[S_BARO_C:S_VALUES]
-        self.values = self.buf[S_VALUES:S_HIST]
-        self._hist = self.buf[S_HIST:].reshape(self.gps_delay + 1, 6)
         self._frame_args = (
             self._st,
             self._stream,
@@ -478,25 +490,25 @@ class Sensors:
     def _refill(self) -> None:
         """Keep the unread part of the stream and draw the rest of the buffer after it."""
         st, buf = self._st, self._stream
-        k = int(st[ST_CURSOR])
+        k = int(st[CN.cursor])
         rest = buf.size - k
         buf[:rest] = buf[k:]
         self.rng.standard_normal(out=buf[rest:])
-        st[ST_CURSOR] = 0
+        st[CN.cursor] = 0
 
     def _take(self, n: int) -> np.ndarray:
         """The next ``n`` standard normals of the stream (a copy)."""
         st = self._st
-        if st[ST_CURSOR] > self._low:
+        if st[CN.cursor] > self._low:
             self._refill()
-        k = int(st[ST_CURSOR])
-        st[ST_CURSOR] = k + n
+        k = int(st[CN.cursor])
+        st[CN.cursor] = k + n
         return self._stream[k : k + n].copy()
 
     @property
     def baro_drift(self) -> float:
         """The barometer's Gauss-Markov drift now [hPa]."""
-        return float(self._baro_c[5])
+        return float(self.baro["drift"][0])
 
     # --- one sensor frame ---------------------------------------------------------------------------
     def frame(
@@ -512,7 +524,7 @@ class Sensors:
         """The HIL_SENSOR readings (``values``, 13) of a frame with model state ``x`` and outputs
         ``y``; ``record``: the truth recorded for the GPS first (as :meth:`record_truth`);
         ``mag``, ``baro``: those sensors are due (else their last readings stay)."""
-        if self._st[ST_CURSOR] > self._low:
+        if self._st[CN.cursor] > self._low:
             self._refill()
         sensor_frame(
             x, y, sensor_bias, v_ned, self._st, self._stream, self._noise, self.imu_bias, self._imu_c,
@@ -539,7 +551,7 @@ class Sensors:
     ) -> int:
         """:meth:`frame` and its HIL_SENSOR (``messages.hil_sensor_frame``) into ``buf`` in one compiled
         call; returns the frame's length."""
-        if self._st[ST_CURSOR] > self._low:
+        if self._st[CN.cursor] > self._low:
             self._refill()
         return sensor_message(
             x, y, sensor_bias, v_ned, self._st, self._stream, self._noise, self.buf, record, mag, baro,
@@ -549,14 +561,14 @@ class Sensors:
     # --- GPS ------------------------------------------------------------------------------------
     @property
     def _hist_n(self) -> int:
-        return int(self._st[ST_TRUTH])
+        return int(self._st[CN.truth])
 
     def record_truth(self, pos_ned: np.ndarray, vel_ned: tuple[float, float, float]) -> None:
         """Remember this frame's true position and velocity for the GPS delay line."""
         i = self._hist_n % self._hist.shape[0]
         self._hist[i, :3] = pos_ned
         self._hist[i, 3:] = vel_ned
-        self._st[ST_TRUTH] += 1
+        self._st[CN.truth] += 1
 
     def fix_lost(self, t: float) -> bool:
         if self.gps_failed:
@@ -565,7 +577,7 @@ class Sensors:
 
     def sample_gps(self, t_us: int) -> GpsFix:
         """The GPS report due at ``t_us``: the position ``latency_s`` old, with offset, wander and noise."""
-        if self._st[ST_CURSOR] > self._low:
+        if self._st[CN.cursor] > self._low:
             self._refill()
         o = self._gps_out
         gps_sample(

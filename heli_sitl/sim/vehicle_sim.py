@@ -28,15 +28,8 @@ from heli_sitl.model import state as S
 from heli_sitl.model.frames import body_to_ned
 from heli_sitl.model.params import Vehicle
 from heli_sitl.sim import ground, rotor
-from heli_sitl.sim.environment import (
-    D_LEN,
-    DRYDEN_OK,
-    W_VALUE,
-    Wind,
-    WindConfig,
-    wind_airspeed,
-    wind_step_buf,
-)
+from heli_sitl.sim.environment import DRYDEN, DRYDEN_OK, WIND, Wind, WindConfig, wind_airspeed, wind_step_buf
+from heli_sitl.sim.layout import Record
 
 
 class Effect(Protocol):
@@ -191,16 +184,15 @@ def step_vehicle(
     return code
 
 
-# offsets in VehicleSim.buf: rotor and skids (omega, dt / run_up_s, dt / spool_down_s, skid
-# height), the exogenous vector e, the outputs at the start and at the end of the last period,
-# the NED velocity now, the scratch array of step_vehicle
-R_OMEGA, R_UP, R_DOWN, R_SKID = range(4)
-F_E = 4
-F_OUT_START = F_E + S.N_EXT
-F_OUT = F_OUT_START + S.N_OUT
-F_V_NED = F_OUT + S.N_OUT
-F_WORK = F_V_NED + 3
-F_LEN = F_WORK + WORK_ROWS * WORK_COLS
+# the vehicle's numbers the compiled period reads and writes: the rotor speed ratio and its gain and
+# loss per period (rotor.RotorConfig.steps), the skids' height, the exogenous vector e, the outputs
+# at the start and at the end of the last period, the NED velocity now, step_vehicle's scratch
+VEHICLE = Record(
+    "Vehicle", omega=1, gain=1, loss=1, skid_height=1, e=S.N_EXT, out_start=S.N_OUT, out=S.N_OUT,
+    v_ned=3, work=(WORK_ROWS, WORK_COLS),
+)  # fmt: skip
+V = VEHICLE.offsets
+WD = WIND.offsets
 
 
 @kernel
@@ -226,23 +218,24 @@ def period_step(
     the airspeed of the last NED velocity (``environment.wind_step``, if ``turbulence``), both
     into ``e``, then :func:`step_vehicle` with the cyclic authority omega^2.
 
-    ``buf`` is ``VehicleSim.buf`` (offsets ``F_*``), ``dbuf``, ``d_noise``, ``d_st`` the Dryden
-    filters' arrays, ``wbuf`` the wind's. Returns the code of :func:`step_vehicle`, or a negative
-    Dryden code (-1 discretize, -2 noise) before anything is changed.
+    ``buf`` is ``VehicleSim.buf`` (a ``VEHICLE`` record), ``dbuf``, ``d_noise``, ``d_st`` the Dryden
+    filters' arrays, ``wbuf`` the wind's (a ``WIND`` record). Returns the code of
+    :func:`step_vehicle`, or a negative Dryden code (-1 discretize, -2 noise) before anything is
+    changed.
     """
-    e = buf[F_E:F_OUT_START]
-    v_ned = buf[F_V_NED:F_WORK]
+    e = buf[V.e : V.e + S.N_EXT]
+    v_ned = buf[V.v_ned : V.v_ned + 3]
     if turbulence:
-        code = wind_step_buf(dbuf, d_noise, d_st, d_V_min, wbuf, -z[S.Z_N] - buf[R_SKID], v_ned)
+        code = wind_step_buf(dbuf, d_noise, d_st, d_V_min, wbuf, -z[S.Z_N] - buf[V.skid_height], v_ned)
         if code != DRYDEN_OK:
             return -code
-        e[S.WIND_N] = wbuf[W_VALUE]
-        e[S.WIND_E] = wbuf[W_VALUE + 1]
-        e[S.WIND_D] = wbuf[W_VALUE + 2]
-    omega = rotor.spool(buf[R_OMEGA], run, buf[R_UP], buf[R_DOWN])
-    buf[R_OMEGA] = omega
+        e[S.WIND_N] = wbuf[WD.value]
+        e[S.WIND_E] = wbuf[WD.value + 1]
+        e[S.WIND_D] = wbuf[WD.value + 2]
+    omega = rotor.spool(buf[V.omega], run, buf[V.gain], buf[V.loss])
+    buf[V.omega] = omega
     e[S.OMEGA_RATIO] = omega
-    work = buf[F_WORK:F_LEN].reshape((WORK_ROWS, WORK_COLS))
+    work = buf[V.work : V.work + WORK_ROWS * WORK_COLS].reshape((WORK_ROWS, WORK_COLS))
     return step_vehicle(
         z,
         u,
@@ -253,8 +246,8 @@ def period_step(
         gp,
         dt,
         substeps,
-        buf[F_OUT_START:F_OUT],
-        buf[F_OUT:F_V_NED],
+        buf[V.out_start : V.out_start + S.N_OUT],
+        buf[V.out : V.out + S.N_OUT],
         work,
         v_ned,
     )
@@ -329,16 +322,18 @@ class VehicleSim:
         self.u = np.zeros(S.N_INPUTS)  # servo commands as received
         self.run = False  # rotor run command (after the armed gate)
         rc = config.rotor
-        self.buf = np.zeros(F_LEN)  # the arrays below are views of it (offsets F_*)
-        self._rot = self.buf[0:F_E]
-        self._rot[:] = (0.0, *rc.steps(self.dt), config.skids.height)
-        self.e = self.buf[F_E:F_OUT_START]
+        self.rec = VEHICLE.new()  # read by name; the arrays below are views of it
+        self.buf = VEHICLE.flat(self.rec)  # the same memory as the compiled period reads it
+        r = self.rec
+        r["gain"], r["loss"] = rc.steps(self.dt)
+        r["skid_height"] = config.skids.height
+        self.e = r["e"][0]
         self.e[:] = S.ext_neutral()
         self.e[S.OMEGA_RATIO] = 0.0
         self.e[S.WIND_N : S.WIND_D + 1] = self.wind.value
-        self.out_start = self.buf[F_OUT_START:F_OUT]  # outputs at the start of the last period (CSV row)
-        self.out = self.buf[F_OUT:F_V_NED]  # outputs now (accelerometer truth)
-        self._work = self.buf[F_WORK:F_LEN].reshape(WORK_ROWS, WORK_COLS)
+        self.out_start = r["out_start"][0]  # outputs at the start of the last period (CSV row)
+        self.out = r["out"][0]  # outputs now (accelerometer truth)
+        self._work = r["work"][0]
         self.z[S.N_STATES :] = initial_effect_states(self.x, self.u, self.p, self.e, self.q)
         if self._delays:
             self._runtime.reset(self.x, self.u, self.e)
@@ -351,13 +346,13 @@ class VehicleSim:
             self._work,
         )  # fmt: skip
         self._was_touching = self.touching > 0
-        self.v_ned_now = self.buf[F_V_NED:F_WORK]  # NED velocity of the CG now [m/s]
+        self.v_ned_now = r["v_ned"][0]  # NED velocity of the CG now [m/s]
         self._fast = not self.effects and not self._delays
         d, w = self.wind.dryden, self.wind
         dryden = (
             (d.buf, d._noise, d._st, d.V_min)
             if d is not None
-            else (np.zeros(D_LEN), np.zeros((1, 5)), np.zeros(1, dtype=np.int64), 1.0)
+            else (np.zeros(DRYDEN.size), np.zeros((1, 5)), np.zeros(1, dtype=np.int64), 1.0)
         )
         # period_step's arguments after (z, u, run): arrays updated in place, constants
         self._step_args = (
@@ -374,11 +369,11 @@ class VehicleSim:
     @property
     def omega(self) -> float:
         """Rotor speed ratio Omega_mr / Omega_mr,nominal now."""
-        return float(self._rot[R_OMEGA])
+        return float(self.rec["omega"][0])
 
     @omega.setter
     def omega(self, value: float) -> None:
-        self._rot[R_OMEGA] = value
+        self.rec["omega"] = value
 
     @property
     def t_us(self) -> int:
@@ -446,7 +441,7 @@ class VehicleSim:
         """:meth:`advance` with effect objects or actuator delays (step by step in Python)."""
         x = self.x
         t = self.t
-        self.omega = rotor.spool(self.omega, self.run, self._rot[R_UP], self._rot[R_DOWN])
+        self.omega = rotor.spool(self.omega, self.run, self.rec["gain"][0], self.rec["loss"][0])
         e = self.e
         if self.wind.dryden is not None:
             e[S.WIND_N : S.WIND_D + 1] = self.wind.step(-x[S.Z_N] - self.config.skids.height, self.v_ned_now)

@@ -12,12 +12,12 @@ from collections.abc import Callable
 from typing import TYPE_CHECKING
 
 import numpy as np
-from pymavlink.dialects.v20 import common as mavlink
 
 from autopilot.core import ACCEPTED, DENIED, FORCE_MAGIC, UNSUPPORTED
 from autopilot.gcs.streams import BY_ID, STREAMS
 from autopilot.modes import decode, mode_from
 from autopilot.params import BY_NAME
+from heli_sitl.mavlink import mavlink
 
 if TYPE_CHECKING:
     from autopilot.gcs.link import GcsLink

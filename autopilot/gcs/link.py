@@ -14,23 +14,17 @@ keeps the GCS link alive; heartbeats of other types (a companion computer, a cam
 
 from __future__ import annotations
 
-import os
-
-os.environ["MAVLINK20"] = "1"
-os.environ.setdefault("MAVLINK_DIALECT", "common")
-
 import math
 import select
 import socket
 import time
 from collections import Counter
 
-from pymavlink.dialects.v20 import common as mavlink
-
 from autopilot.core import Autopilot
 from autopilot.gcs import commands, logs, missions, params, setpoints, streams
 from autopilot.mavframe import Framer
 from autopilot.ulog import ULogBuffer
+from heli_sitl.mavlink import mavlink
 
 SYSID, COMPID = 1, 1
 # a GCS link is lost after COM_DL_LOSS_T of simulated time AND this many wall seconds without a GCS

@@ -12,10 +12,9 @@ from __future__ import annotations
 import time
 from typing import TYPE_CHECKING
 
-from pymavlink.dialects.v20 import common as mavlink
-
 from autopilot import geofence as F
 from autopilot import mission as M
+from heli_sitl.mavlink import mavlink
 
 if TYPE_CHECKING:
     from autopilot.gcs.link import GcsLink

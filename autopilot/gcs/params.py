@@ -11,9 +11,8 @@ from __future__ import annotations
 import struct
 from typing import TYPE_CHECKING
 
-from pymavlink.dialects.v20 import common as mavlink
-
 from autopilot.params import BY_NAME, TABLE, ParamError
+from heli_sitl.mavlink import mavlink
 
 if TYPE_CHECKING:
     from autopilot.gcs.link import GcsLink

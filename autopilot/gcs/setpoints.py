@@ -7,8 +7,8 @@ import math
 from typing import TYPE_CHECKING
 
 import numpy as np
-from pymavlink.dialects.v20 import common as mavlink
 
+from heli_sitl.mavlink import mavlink
 from heli_sitl.model.frames import quat_to_euler
 
 if TYPE_CHECKING:

@@ -11,12 +11,11 @@ import math
 from collections.abc import Callable
 from typing import TYPE_CHECKING
 
-from pymavlink.dialects.v20 import common as mavlink
-
 from autopilot.estimator import P0, V0
 from autopilot.mavframe import Framer
 from autopilot.modes import Mode
 from autopilot.modes.mission import MissionStage
+from heli_sitl.mavlink import mavlink
 
 if TYPE_CHECKING:
     from autopilot.gcs.link import GcsLink

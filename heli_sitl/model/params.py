@@ -210,6 +210,7 @@ class Vehicle:
     p: np.ndarray = field(repr=False)
     path: Path | None = None
     description: str = ""
+    inputs: Any = None  # the vehicle file's [inputs] table as a heli_sitl.inputmap.InputMap, if any
 
     def __getitem__(self, name: str) -> float:
         return float(self.p[INDEX[name]])
@@ -228,7 +229,7 @@ class Vehicle:
             entries[key] = Entry(float(value), old.unit, old.source, old.note, old.limits)
         for key in changes:
             _check_value(key, entries[key].value, "change")
-        return Vehicle(self.name, entries, build_vector(entries), self.path, self.description)
+        return Vehicle(self.name, entries, build_vector(entries), self.path, self.description, self.inputs)
 
 
 def _check_value(key: str, value: float, where: str) -> None:
@@ -308,7 +309,7 @@ def _parse_entry(key: str, raw: Any, where: str) -> Entry:
 
 def vehicle_from_dict(data: dict[str, Any], where: str = "vehicle", path: Path | None = None) -> Vehicle:
     """Validate a parsed vehicle document and build its :class:`Vehicle`."""
-    top_allowed = {"format", "vehicle", "parameters", "effects"}
+    top_allowed = {"format", "vehicle", "parameters", "effects", "inputs"}
     extra = set(data) - top_allowed
     if extra:
         raise VehicleError(f"{where}: unknown top-level key(s) {sorted(extra)}")
@@ -327,12 +328,21 @@ def vehicle_from_dict(data: dict[str, Any], where: str = "vehicle", path: Path |
     if missing:
         raise VehicleError(f"{where}: missing parameter '{missing[0]}'")
     entries = {k: _parse_entry(k, params[k], where) for k in BASE_NAMES}
+    inputs = None
+    if "inputs" in data:  # how the logs' commands become the model's inputs (heli_sitl.inputmap)
+        from heli_sitl import inputmap
+
+        try:
+            inputs = inputmap.from_dict(data["inputs"], "[inputs]")
+        except inputmap.InputMapError as exc:
+            raise VehicleError(f"{where}: {exc}") from None
     return Vehicle(
         name=str(meta.get("name", "unnamed")),
         entries=entries,
         p=build_vector(entries),
         path=path,
         description=str(meta.get("description", "")),
+        inputs=inputs,
     )
 
 

@@ -18,8 +18,9 @@ from heli_sitl.diagnose.flight import FlightPlan, fly
 from heli_sitl.diagnose.report import write_report
 from heli_sitl.diagnose.run import diagnose
 from heli_sitl.effects import EffectSet
+from heli_sitl.logs.csv import read_csv
 from heli_sitl.model.params import load_vehicle
-from heli_sitl.recording import read_csv, write_csv
+from heli_sitl.recording import write_csv
 
 
 def main() -> None:
@@ -45,7 +46,7 @@ def main() -> None:
     path = out / "flight.csv"
     write_csv(rec, path)
     t1 = time.perf_counter()
-    rec = read_csv(path, min_duration_s=10.0, max_gap_factor=5.0)
+    rec = read_csv(path, min_duration_s=10.0)
     t2 = time.perf_counter()
     diag = diagnose(rec, vehicle)
     t3 = time.perf_counter()

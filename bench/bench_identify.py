@@ -16,8 +16,9 @@ import time
 from pathlib import Path
 
 from heli_sitl.identify import flight, pipeline, sweeps, synthetic
+from heli_sitl.logs.csv import read_csv
 from heli_sitl.model.params import load_vehicle
-from heli_sitl.recording import read_csv, write_csv
+from heli_sitl.recording import write_csv
 
 BUDGET_S = 20.0
 

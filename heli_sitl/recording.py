@@ -1,18 +1,41 @@
-"""The one reader and writer of flight recordings (CSV).
+"""The flight recording: the one data type every reader returns and every method reads.
 
-Format: a header line, then one row per sample::
+A recording is a uniform grid of rows (time [s] from the log's own stamps), with per row the four
+inputs ``delta_lat, delta_lon, delta_col, delta_ped`` (the commands in force over the row period,
+normalised as in Table 3), the 14 states ``x_n y_n z_n u v w p q r phi theta psi a_s b_s`` and the
+accelerometer ``a_x a_y a_z``. SI units and radians; NED position with z_n = 0 at ground level
+(height above ground is -z_n); u v w the body-axis velocity relative to the ground (the paper's
+V_b); a_x a_y a_z the accelerometer's specific force in body axes.
+
+Contract (the readers in :mod:`heli_sitl.logs` and the methods share it):
+
+- **Required**: time, the four inputs, ``u v w p q r phi theta``. Readers refuse a recording
+  without them, and refuse bad values (a NaN in a required column of a CSV is one error naming
+  its line and column).
+- **Optional**: ``x_n y_n`` (no equation needs them), ``z_n`` (ground effect and contact only),
+  ``psi`` (the wind's direction only), ``a_s b_s`` (no flight controller logs the flapping), the
+  accelerometer. NaN means "not recorded": over the whole log (a column that is absent) or over a
+  span (a topic that fell silent). ``accel`` is None when the accelerometer is not recorded at all.
+- **Segments**: ``segments`` are the half-open row ranges ``(i0, i1)`` of contiguous data. A gap
+  in a log (or between two flights of one log) splits it into segments; nothing is interpolated
+  across one, and nothing that differentiates or filters along time may reach across a segment's
+  end.
+- **meta**: what the source says of itself (``format``, ``vehicle``, ``firmware``, ``hardware``,
+  ``input_map``, ``warnings``, ...). ``extra`` holds further per-row channels (``armed``,
+  ``rotor_run``, ``rotor_rpm``, a CSV's extra columns).
+
+The documented CSV (:func:`write_csv`; read by :func:`heli_sitl.logs.read`) has a header line, then
+one row per sample::
 
     time_s,delta_lat,delta_lon,delta_col,delta_ped,x_n,y_n,z_n,u,v,w,p,q,r,phi,theta,psi,a_x,a_y,a_z
 
-SI units and radians; NED position with z_n = 0 at ground level (height above ground is -z_n); u v w
-the body-axis velocity relative to the ground (the paper's V_b); a_x a_y a_z the accelerometer
-specific force in body axes (optional on reading). Inputs are the commands as sent at that time.
-Extra columns are kept in ``extra`` and otherwise ignored.
+with ``a_s,b_s`` allowed after ``psi``; optional columns may be missing, or hold ``nan`` or empty
+cells where not recorded; other columns are kept in ``extra``; the rows of one segment are evenly
+spaced, and a time gap of more than three sample periods starts a new segment.
 """
 
 from __future__ import annotations
 
-import csv
 import io
 import math
 from dataclasses import dataclass, field
@@ -27,7 +50,11 @@ INPUT_COLUMNS = S.INPUT_NAMES
 STATE_COLUMNS = tuple(n for n in S.STATE_NAMES if n != "delta_ped_int")
 ACCEL_COLUMNS = ("a_x", "a_y", "a_z")
 COLUMNS = (TIME, *INPUT_COLUMNS, *STATE_COLUMNS, *ACCEL_COLUMNS)
-REQUIRED = (TIME, *INPUT_COLUMNS, *STATE_COLUMNS)
+FLAPPING_COLUMNS = ("a_s", "b_s")
+DOCUMENTED_COLUMNS = tuple(c for c in COLUMNS if c not in FLAPPING_COLUMNS)  # the documented 20
+REQUIRED_STATES = ("u", "v", "w", "p", "q", "r", "phi", "theta")
+OPTIONAL_STATES = tuple(c for c in STATE_COLUMNS if c not in REQUIRED_STATES)
+REQUIRED = (TIME, *INPUT_COLUMNS, *REQUIRED_STATES)
 ANGLE_COLUMNS = ("phi", "theta", "psi")
 
 
@@ -39,11 +66,8 @@ class RecordingError(ValueError):
 class Recording:
     """A flight recording: time (n,), inputs (n, 4), states (n, 14), accelerometer (n, 3) or None.
 
-    A NaN means "not recorded": a channel that a log does not hold, or does not hold over some span,
-    is NaN there (never a bad value; readers refuse bad values). ``segments`` are the half-open row
-    ranges ``(i0, i1)`` of contiguous data: a gap in a log splits it into segments, and nothing that
-    differentiates or filters along time may reach across a segment's end. ``meta`` holds what the
-    source says of itself (format, vehicle type, ...).
+    NaN means "not recorded" (a required channel is never NaN); ``segments`` the half-open row
+    ranges of contiguous data; ``meta`` what the source says of itself (see the module docstring).
     """
 
     time: np.ndarray
@@ -86,7 +110,32 @@ class Recording:
 
     @property
     def sample_period(self) -> float:
-        return float(np.median(np.diff(self.time))) if len(self) > 1 else math.nan
+        """The grid's period [s] (the median step within segments)."""
+        steps = [np.diff(self.time[a:b]) for a, b in self.segments if b - a > 1]
+        if not steps:
+            return math.nan
+        return float(np.median(np.concatenate(steps)))
+
+    def recorded(self, name: str) -> bool:
+        """Is the channel recorded anywhere (not all NaN)?"""
+        try:
+            return bool(np.any(np.isfinite(self.column(name))))
+        except KeyError:
+            return False
+
+    def segment(self, k: int) -> Recording:
+        """Segment ``k`` alone, as a recording of one segment."""
+        a, b = self.segments[k]
+        return Recording(
+            time=self.time[a:b],
+            inputs=self.inputs[a:b],
+            states=self.states[a:b],
+            accel=None if self.accel is None else self.accel[a:b],
+            extra={k2: v[a:b] for k2, v in self.extra.items()},
+            source=self.source,
+            segments=[(0, b - a)],
+            meta=dict(self.meta),
+        )
 
 
 def from_model(time: np.ndarray, U: np.ndarray, X: np.ndarray, accel: np.ndarray | None) -> Recording:
@@ -101,9 +150,12 @@ def from_model(time: np.ndarray, U: np.ndarray, X: np.ndarray, accel: np.ndarray
 
 
 def write_csv(rec: Recording, path: str | Path | io.TextIOBase) -> None:
-    """Write a recording in the project's CSV format (full precision)."""
-    header = list(REQUIRED) + (list(ACCEL_COLUMNS) if rec.accel is not None else [])
-    blocks = [rec.time[:, None], rec.inputs, rec.states]
+    """Write a recording in the documented CSV format (full precision; ``nan`` where a channel is
+    not recorded over a span, optional columns not recorded at all left out; segments as the time
+    gaps between them)."""
+    states = [c for c in STATE_COLUMNS if c in REQUIRED_STATES or rec.recorded(c)]
+    header = [TIME, *INPUT_COLUMNS, *states] + (list(ACCEL_COLUMNS) if rec.accel is not None else [])
+    blocks = [rec.time[:, None], rec.inputs, rec.states[:, [STATE_COLUMNS.index(c) for c in states]]]
     if rec.accel is not None:
         blocks.append(rec.accel)
     data = np.hstack(blocks)
@@ -116,326 +168,3 @@ def write_csv(rec: Recording, path: str | Path | io.TextIOBase) -> None:
     finally:
         if own:
             fh.close()
-
-
-def _read_table(path: str | Path, required: tuple[str, ...]) -> dict[str, np.ndarray]:
-    """Columns of a numeric CSV with a header; checks presence, shape and finiteness."""
-    where = str(path)
-    try:
-        text = Path(path).read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise RecordingError(f"{where}: no such file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise RecordingError(f"{where}: cannot read ({exc})") from None
-    rows = list(csv.reader(io.StringIO(text)))
-    rows = [r for r in rows if any(c.strip() for c in r)]
-    if not rows:
-        raise RecordingError(f"{where}: the file is empty")
-    header = [h.strip() for h in rows[0]]
-    missing = [c for c in required if c not in header]
-    if missing:
-        raise RecordingError(f"{where}: missing required column(s): {', '.join(missing)}")
-    if len(rows) < 2:
-        raise RecordingError(f"{where}: the file has a header but no data rows")
-    data = np.empty((len(rows) - 1, len(header)))
-    for i, row in enumerate(rows[1:], start=2):
-        if len(row) != len(header):
-            raise RecordingError(
-                f"{where}: line {i} has {len(row)} fields, the header has {len(header)} (truncated?)"
-            )
-        for j, cell in enumerate(row):
-            try:
-                v = float(cell)
-            except ValueError:
-                raise RecordingError(
-                    f"{where}: line {i}, column '{header[j]}': not a number ({cell.strip()!r})"
-                ) from None
-            if not math.isfinite(v):
-                raise RecordingError(f"{where}: line {i}, column '{header[j]}': {cell.strip()} value")
-            data[i - 2, j] = v
-    return {h: data[:, j] for j, h in enumerate(header)}
-
-
-def _check_time(t: np.ndarray, where: str) -> None:
-    dt = np.diff(t)
-    if np.any(dt <= 0):
-        k = int(np.argmax(dt <= 0))
-        raise RecordingError(f"{where}: time not increasing at line {k + 3} ({t[k + 1]} s after {t[k]} s)")
-
-
-def read_inputs_csv(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
-    """An input table (time_s, delta_lat, delta_lon, delta_col, delta_ped): (time (n,), U (n, 4))."""
-    col = _read_table(path, (TIME, *INPUT_COLUMNS))
-    t = col[TIME]
-    _check_time(t, str(path))
-    U = np.column_stack([col[c] for c in INPUT_COLUMNS])
-    return t, U
-
-
-def read_csv(
-    path: str | Path,
-    min_duration_s: float = 0.0,
-    max_gap_factor: float = 0.0,
-) -> Recording:
-    """Read and check a recording CSV; raises :class:`RecordingError` with one clear message.
-
-    Checks: file readable and not empty, required columns present (all missing ones named), every
-    value a finite number (first bad cell named), time strictly increasing, angles in radians.
-    ``min_duration_s`` rejects a recording too short to judge; ``max_gap_factor`` > 0 rejects a
-    gap longer than that many median sample periods.
-    """
-    where = str(path)
-    col = _read_table(path, REQUIRED)
-    t = col[TIME]
-    _check_time(t, where)
-    dt = np.diff(t)
-    if len(t) > 1 and t[-1] - t[0] < min_duration_s:
-        raise RecordingError(
-            f"{where}: too short to judge ({t[-1] - t[0]:.2f} s, at least {min_duration_s:.1f} s needed)"
-        )
-    if len(t) < 2 and min_duration_s > 0:
-        raise RecordingError(f"{where}: too short to judge (one sample)")
-    if max_gap_factor > 0 and len(t) > 2:
-        med = float(np.median(dt))
-        k = int(np.argmax(dt))
-        if dt[k] > max_gap_factor * med:
-            raise RecordingError(f"{where}: gap of {dt[k]:.3f} s at {t[k]:.3f} s (sample period {med:.4f} s)")
-    for name in ANGLE_COLUMNS[:2]:
-        worst = float(np.max(np.abs(col[name])))
-        if worst > math.pi:
-            raise RecordingError(
-                f"{where}: column '{name}' reaches {worst:.1f}, beyond pi: angles look like degrees "
-                "(the format is in radians)"
-            )
-    psi = col["psi"]
-    if float(np.max(np.abs(psi))) > 2 * math.pi + 1e-6 and float(np.max(np.abs(np.diff(psi)))) > 1.0:
-        raise RecordingError(f"{where}: column 'psi' looks like degrees (the format is in radians)")
-    accel = np.column_stack([col[c] for c in ACCEL_COLUMNS]) if all(c in col for c in ACCEL_COLUMNS) else None
-    known = set(COLUMNS)
-    return Recording(
-        time=t,
-        inputs=np.column_stack([col[c] for c in INPUT_COLUMNS]),
-        states=np.column_stack([col[c] for c in STATE_COLUMNS]),
-        accel=accel,
-        extra={h: v for h, v in col.items() if h not in known},
-        source=where,
-    )
-
-
-# --- MAVLink telemetry logs (.tlog) -----------------------------------------------------------------
-
-
-TLOG_TIME_US = ("HIL_ACTUATOR_CONTROLS", "HIL_STATE_QUATERNION", "HIL_SENSOR", "HIGHRES_IMU")
-TLOG_TIME_MS = ("ATTITUDE", "LOCAL_POSITION_NED")
-
-
-def _held_mean(t_cmd: np.ndarray, u_cmd: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """Mean over each row period [t_k, t_k+1) of commands held from each time stamp to the next
-    (zero before the first); the last row's period is as long as the one before it (a single row
-    holds its command), so a row's mean does not depend on whether a later row was recorded."""
-    n = len(t)
-    U = np.zeros((n, u_cmd.shape[1]))
-    if len(t_cmd) == 0 or n == 0:
-        return U
-    if n == 1:
-        j = int(np.searchsorted(t_cmd, t[0], side="right")) - 1
-        U[0] = u_cmd[j] if j >= 0 else 0.0
-        return U
-    te = np.append(t, t[-1] + (t[-1] - t[-2]))
-    # integral of the held signal from the first command to each row time
-    steps = np.diff(t_cmd)[:, None] * u_cmd[:-1]
-    cum = np.vstack([np.zeros((1, u_cmd.shape[1])), np.cumsum(steps, axis=0)])
-    j = np.searchsorted(t_cmd, te, side="right") - 1
-    before = j < 0
-    jj = np.maximum(j, 0)
-    integ = cum[jj] + u_cmd[jj] * (te - t_cmd[jj])[:, None]
-    integ[before] = 0.0
-    dt = np.diff(te)[:, None]
-    U[:] = np.diff(integ, axis=0) / np.where(dt > 0, dt, 1.0)
-    return U
-
-
-def _centred_mean(t_s: np.ndarray, v: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """Mean of the samples ``v`` (at ``t_s``) within half a row period of each row time ``t``."""
-    h = 0.5 * float(np.median(np.diff(t))) if len(t) > 1 else 0.0
-    lo = np.searchsorted(t_s, t - h, side="left")
-    hi = np.searchsorted(t_s, t + h, side="left")
-    cum = np.vstack([np.zeros((1, v.shape[1])), np.cumsum(v, axis=0)])
-    cnt = hi - lo
-    out = np.full((len(t), v.shape[1]), np.nan)
-    ok = cnt > 0
-    out[ok] = (cum[hi[ok]] - cum[lo[ok]]) / cnt[ok][:, None]
-    return out
-
-
-def read_tlog(
-    path: str | Path | list[str | Path] | tuple[str | Path, ...],
-    states: str = "truth",
-    home: tuple[float, float, float] | None = None,
-    average_inputs: bool = False,
-) -> Recording:
-    """A recording from MAVLink telemetry logs (pymavlink's .tlog format) of one flight.
-
-    ``path`` is one log or several (e.g. the SITL link's and a ground station's): their messages
-    are merged by the messages' own time fields (``time_usec``, ``time_boot_ms``: the simulated
-    clock the SITL and the autopilot share), not by the logs' arrival stamps.
-
-    Inputs: ``HIL_ACTUATOR_CONTROLS`` controls[0..3] as the SITL applies them (clamped, a non-finite
-    channel keeps its last value), held from each message to the next (zero before the first); the
-    row holds the command in force at its time, or with ``average_inputs`` the mean command over its
-    sample period (for a diagnosis, when the commands come faster than the states).
-    States, one row per state message:
-
-    - ``states="truth"``: ``HIL_STATE_QUATERNION`` (the simulator's ground truth; position
-      resolution 1e-7 deg and 1 mm, velocity 1 cm/s, specific force 1 mG), accelerometer from it;
-    - ``states="estimate"``: the autopilot's ``ATTITUDE`` rows with the ``LOCAL_POSITION_NED`` of
-      the same time (or the latest before), accelerometer from ``HIGHRES_IMU`` or ``HIL_SENSOR``
-      when present (averaged within half a row period of the row).
-
-    Rows with irregular time stamps are interpolated onto the uniform grid of their median period.
-
-    Time starts at the first message. Geodetic positions become NED about ``home`` (lat, lon
-    [deg], alt [m] MSL of the ground), by default the log's ``GPS_GLOBAL_ORIGIN``, else the first
-    position. The flapping angles a_s, b_s are not in these messages: their columns are NaN.
-    ``extra`` holds ``rotor_run`` and ``armed``.
-    """
-    import os
-
-    from heli_sitl.model.frames import euler_to_quat, geodetic_to_ned, quat_to_euler, quat_to_R
-
-    if states not in ("truth", "estimate"):
-        raise RecordingError(f"states must be 'truth' or 'estimate', got {states!r}")
-    paths = [path] if isinstance(path, str | Path) else list(path)
-    where = " + ".join(str(q) for q in paths)
-    for q in paths:
-        if not Path(q).is_file():
-            raise RecordingError(f"{q}: no such file")
-    os.environ["MAVLINK20"] = "1"
-    from pymavlink import mavutil
-
-    types = ["HIL_ACTUATOR_CONTROLS", "GPS_GLOBAL_ORIGIN"]
-    types += ["HIL_STATE_QUATERNION"] if states == "truth" else ["ATTITUDE", "LOCAL_POSITION_NED"]
-    types += [] if states == "truth" else ["HIGHRES_IMU", "HIL_SENSOR"]
-    msgs: list[tuple[float, int, object]] = []  # (message time [s], order, message)
-    for q in paths:
-        try:
-            log = mavutil.mavlink_connection(str(q), dialect="common", robust_parsing=True)
-        except Exception as exc:
-            raise RecordingError(f"{q}: cannot open as a MAVLink log ({exc})") from None
-        while True:
-            try:
-                m = log.recv_match(type=types)
-            except Exception as exc:
-                raise RecordingError(f"{q}: unreadable MAVLink log ({exc})") from None
-            if m is None:
-                break
-            kind = m.get_type()
-            if kind in TLOG_TIME_US:
-                ts = m.time_usec * 1e-6
-            elif kind in TLOG_TIME_MS:
-                ts = m.time_boot_ms * 1e-3
-            else:
-                ts = math.nan  # no time of its own (the origin)
-            msgs.append((ts, len(msgs), m))
-    timed = [x[0] for x in msgs if math.isfinite(x[0])]
-    t0 = min(timed) if timed else 0.0
-    # in time order; at equal times the position before the attitude that pairs with it
-    rank = {"LOCAL_POSITION_NED": 0}
-    msgs.sort(key=lambda x: (x[0] if math.isfinite(x[0]) else -math.inf, rank.get(x[2].get_type(), 1), x[1]))
-    g0 = 9.80665
-    nan = math.nan  # the flapping angles a_s, b_s are not in these messages
-    cmd_t: list[float] = []
-    cmd_u: list[list[float]] = []
-    cmd_extra: list[tuple[float, float]] = []
-    last_u, last_run = [0.0, 0.0, 0.0, 0.0], 0.0
-    rows: list[tuple[float, list[float]]] = []
-    acc_t: list[float] = []
-    acc_v: list[list[float]] = []
-    origin = home
-    first_geo: tuple[float, float, float] | None = None
-    last_pos: list[float] | None = None
-    geo: list[tuple[float, float, float, float, list[float], list[float], list[float]]] = []
-    for ts, _, m in msgs:
-        t = round(ts - t0, 6) if math.isfinite(ts) else 0.0
-        kind = m.get_type()
-        if kind == "HIL_ACTUATOR_CONTROLS":
-            # as the SITL applies them: clamped to [-1, 1], a non-finite channel holds its last value
-            c = list(m.controls)
-            last_u = [max(-1.0, min(1.0, v)) if math.isfinite(v) else last_u[i] for i, v in enumerate(c[:4])]
-            if math.isfinite(c[4]):
-                last_run = 1.0 if c[4] >= 0.5 else 0.0
-            cmd_t.append(t)
-            cmd_u.append(last_u)
-            cmd_extra.append((last_run, 1.0 if m.mode & 128 else 0.0))
-        elif kind == "GPS_GLOBAL_ORIGIN" and home is None:
-            origin = (m.latitude * 1e-7, m.longitude * 1e-7, m.altitude * 1e-3)
-        elif kind == "HIL_STATE_QUATERNION":
-            lat, lon, alt = m.lat * 1e-7, m.lon * 1e-7, m.alt * 1e-3
-            if first_geo is None:
-                first_geo = (lat, lon, alt)
-            acc = [m.xacc * g0 / 1000.0, m.yacc * g0 / 1000.0, m.zacc * g0 / 1000.0]
-            geo.append((t, lat, lon, alt, list(m.attitude_quaternion), [m.vx / 100, m.vy / 100, m.vz / 100],
-                        [m.rollspeed, m.pitchspeed, m.yawspeed, *acc]))  # fmt: skip
-        elif kind == "LOCAL_POSITION_NED":
-            last_pos = [m.x, m.y, m.z, m.vx, m.vy, m.vz]
-        elif kind in ("HIGHRES_IMU", "HIL_SENSOR"):
-            acc_t.append(t)
-            acc_v.append([m.xacc, m.yacc, m.zacc])
-        elif kind == "ATTITUDE" and last_pos is not None:
-            phi, theta, psi = m.roll, m.pitch, m.yaw
-            R = quat_to_R(euler_to_quat(phi, theta, psi))
-            vb = R.T @ np.array(last_pos[3:6])
-            x = [*last_pos[:3], *vb, m.rollspeed, m.pitchspeed, m.yawspeed, phi, theta, psi, nan, nan]
-            rows.append((t, x))
-    acc_rows: list[list[float]] = []
-    if states == "truth":
-        if origin is None and first_geo is not None:
-            origin = first_geo
-        for t, lat, lon, alt, q, v_ned, rest in geo:
-            assert origin is not None
-            x_n, y_n, z_n = geodetic_to_ned(lat, lon, alt, *origin)
-            phi, theta, psi = quat_to_euler(np.asarray(q))
-            vb = quat_to_R(np.asarray(q)).T @ np.array(v_ned)
-            rows.append((t, [x_n, y_n, z_n, *vb, *rest[:3], phi, theta, psi, nan, nan]))
-            acc_rows.append(rest[3:])
-    if not rows:
-        want = "HIL_STATE_QUATERNION" if states == "truth" else "ATTITUDE and LOCAL_POSITION_NED"
-        raise RecordingError(f"{where}: no {want} messages in the log")
-    # one row per time stamp (the last wins), in time order
-    by_t = {r[0]: k for k, r in enumerate(rows)}
-    keep = [by_t[t] for t in sorted(by_t)]
-    time_ = np.array([rows[k][0] for k in keep])
-    X = np.array([rows[k][1] for k in keep])
-    ip = STATE_COLUMNS.index("psi")
-    X[:, ip] = np.unwrap(X[:, ip])
-    acc: np.ndarray | None = None
-    if acc_rows:
-        acc = np.array([acc_rows[k] for k in keep])
-    if len(time_) > 2:
-        h = float(np.median(np.diff(time_)))
-        if h > 0 and np.max(np.abs(np.diff(time_) - h)) > 1e-3 * h:
-            # irregular stamps (streams scheduled on the autopilot's frames, in whole ms): the rows
-            # are interpolated onto the uniform grid of their median period
-            grid = time_[0] + h * np.arange(math.floor((time_[-1] - time_[0]) / h + 1e-9) + 1)
-            X = np.column_stack([np.interp(grid, time_, c) for c in X.T])
-            if acc is not None:
-                acc = np.column_stack([np.interp(grid, time_, c) for c in acc.T])
-            time_ = np.round(grid, 6)
-    if acc is None and acc_t:
-        acc = _centred_mean(np.array(acc_t), np.array(acc_v), time_)
-        if not np.all(np.isfinite(acc)):
-            acc = None  # the accelerometer does not cover every row: rates are differentiated instead
-    run = np.zeros(len(time_))
-    armed = np.zeros(len(time_))
-    tc = np.array(cmd_t)
-    U = _held_mean(tc, np.array(cmd_u).reshape(-1, 4), time_) if average_inputs else np.zeros((len(time_), 4))
-    if cmd_t:
-        idx = np.searchsorted(tc, time_, side="right") - 1
-        ok = idx >= 0
-        if not average_inputs:
-            U[ok] = np.array(cmd_u)[idx[ok]]
-        ex = np.array(cmd_extra)
-        run[ok], armed[ok] = ex[idx[ok], 0], ex[idx[ok], 1]
-    return Recording(
-        time=time_, inputs=U, states=X, accel=acc, extra={"rotor_run": run, "armed": armed}, source=where
-    )

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import sys
+from pathlib import Path
+
 import pytest
 
 from heli_sitl.model.params import Vehicle, load_vehicle
@@ -17,3 +20,13 @@ def hover_trim(helion):
     from heli_sitl.model.trim import trim
 
     return trim(helion)
+
+
+@pytest.fixture(scope="session")
+def delay_flight(tmp_path_factory):
+    """The SITL and the autopilot fly with a concealed 40 ms servo delay (tests/_delay_flight.py):
+    its link log, a ground station's log and the SITL's ground truth at every frame."""
+    sys.path.insert(0, str(Path(__file__).parent))
+    from _delay_flight import fly
+
+    return fly(tmp_path_factory.mktemp("delay_flight"))

@@ -9,7 +9,8 @@ import sys
 import numpy as np
 import pytest
 
-from heli_sitl import recording
+from heli_sitl import recording  # noqa: F401
+from heli_sitl.logs.csv import read_csv
 
 
 def run(*args: str, check: bool = True) -> subprocess.CompletedProcess:
@@ -65,7 +66,7 @@ def test_simulate_writes_recording(tmp_path):
     inputs.write_text("\n".join(rows) + "\n")
     out = tmp_path / "out.csv"
     run("simulate", str(inputs), "--out", str(out))
-    rec = recording.read_csv(out)
+    rec = read_csv(out)
     assert len(rec) == n
     w = rec.column("w")
     # hover holds for the first second, then less collective (K_col < 0: delta_col up = pitch down)

@@ -5,89 +5,31 @@ actuator_delay``); the autopilot, which does not know it, holds the helicopter t
 sequence of offboard velocity steps from a ground station. The SITL writes its link's log
 (``--tlog``: actuator commands, ground truth, sensors) and the ground station writes what it
 receives (the estimator's ATTITUDE and LOCAL_POSITION_NED at 50 Hz), stamped on arrival as
-ground stations do. The diagnosis is given the base model and both logs.
+ground stations do (tests/_delay_flight.py, flown once per session). The diagnosis is given the
+base model and both logs.
 """
 
 from __future__ import annotations
 
 import json
-import struct
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _gcs_client import Vehicle, mavlink
-from test_gcs_failsafes import Station
+from _delay_flight import DELAY_S
 
 from heli_sitl import cli
 from heli_sitl.diagnose.run import diagnose
-from heli_sitl.model.params import DEFAULT_VEHICLE, load_vehicle
-from heli_sitl.recording import read_tlog
-
-DELAY_S = 0.04
-OFFBOARD_S = 35.0  # simulated seconds of velocity steps after the takeoff
-VEL_ONLY = 0b0000_1101_1100_0111  # velocity setpoint; heading held
-
-
-class LoggingStation(Station):
-    """A ground station that writes every message it receives to a .tlog (arrival time stamps)."""
-
-    def __init__(self, path: Path) -> None:
-        super().__init__()
-        self.log = open(path, "wb")
-
-    def pump(self, until, timeout: float = 60.0):
-        def step(m):
-            self.log.write(struct.pack(">Q", int(time.time() * 1e6)) + bytes(m.get_msgbuf()))
-            return until(m)
-
-        return super().pump(step, timeout)
+from heli_sitl.logs.tlog import read_tlog
+from heli_sitl.model.params import load_vehicle
 
 
 @pytest.fixture(scope="module")
-def logs(tmp_path_factory) -> tuple[Path, Path]:
-    d = tmp_path_factory.mktemp("tlog_flight")
-    veh = d / "delayed.toml"
-    delays = "".join(f"delta_{c}_s = {DELAY_S}\n" for c in ("lat", "lon", "col", "ped"))
-    veh.write_text(DEFAULT_VEHICLE.read_text() + '\n[[effects]]\nname = "actuator_delay"\n' + delays)
-    sitl_log, gcs_log = d / "sitl.tlog", d / "gcs.tlog"
-    c = LoggingStation(gcs_log)
-    sim_args = ("--no-zenoh", "--seed", "9", "--tlog", str(sitl_log), "--vehicle", str(veh))
-    v = Vehicle(d / "ap.out", [c.port], *sim_args)
-    try:
-        c.pump(lambda m: m.get_type() == "HEARTBEAT")
-        for msg_id in (mavlink.MAVLINK_MSG_ID_ATTITUDE, mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED):
-            r = c.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 20000)
-            assert r == mavlink.MAV_RESULT_ACCEPTED
-        c.take_off()
-        rng = np.random.default_rng(5)
-        vel = [0.0, 0.0, 0.0]
-
-        def send() -> None:
-            c.send(
-                c.mav.set_position_target_local_ned_encode(
-                    0, 1, 1, mavlink.MAV_FRAME_LOCAL_NED, VEL_ONLY, 0, 0, 0, *vel, 0, 0, 0, 0, 0
-                )
-            )
-
-        send()
-        assert c.command(mavlink.MAV_CMD_DO_SET_MODE, 1.0, 6.0, 0.0) == mavlink.MAV_RESULT_ACCEPTED
-        t0 = c.sim_s()
-        t_next = t0
-        while c.sim_s() - t0 < OFFBOARD_S:
-            if c.sim_s() >= t_next:  # a new velocity step every 1-2.5 s
-                vel = [float(x) for x in rng.uniform([-1.5, -1.5, -0.4], [1.5, 1.5, 0.4])]
-                t_next += float(rng.uniform(1.0, 2.5))
-            c.pump(lambda m: (send(), m.get_type() == "ATTITUDE")[1], 10.0)
-    finally:
-        summary = v.stop()
-        c.log.close()
-    assert summary["hard_landings"] == 0 and summary["lockstep_steps"] > 0
-    return sitl_log, gcs_log
+def logs(delay_flight) -> tuple[Path, Path]:
+    return delay_flight.sitl_tlog, delay_flight.gcs_tlog
 
 
 def test_ground_truth_log_names_the_delay_the_sitl_flew(logs, capsys):

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from _gcs_client import Client, Vehicle, mavlink
 
-from heli_sitl.recording import read_csv
+from heli_sitl.logs.csv import read_csv
 
 HOLD, RTL, LAND = (4 << 16) | (3 << 24), (4 << 16) | (5 << 24), (4 << 16) | (6 << 24)
 ARMED = mavlink.MAV_MODE_FLAG_SAFETY_ARMED

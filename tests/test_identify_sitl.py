@@ -16,7 +16,8 @@ import sys
 import pytest
 
 from heli_sitl.identify import flight, sitl_flight, sweeps
-from heli_sitl.recording import read_csv, write_csv
+from heli_sitl.logs.csv import read_csv
+from heli_sitl.recording import write_csv
 
 CLI = [sys.executable, "-c", "import sys; from heli_sitl.cli import main; sys.exit(main())"]
 TABLE5 = {"L_bs": 583.50, "M_as": 265.30, "tau_e": 0.299}

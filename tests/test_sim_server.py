@@ -10,7 +10,8 @@ import time
 import numpy as np
 import pytest
 
-from heli_sitl.recording import read_csv, read_tlog
+from heli_sitl.logs.csv import read_csv
+from heli_sitl.logs.tlog import read_tlog
 from heli_sitl.sim.launch import SimProcess
 from heli_sitl.sim.mavlink_io import (
     ACCEL_BITS,

@@ -359,7 +359,7 @@ def test_stream_decoder_matches_pymavlink_on_split_and_dirty_streams():
 
 
 def test_read_tlog_estimate_states(tmp_path):
-    from heli_sitl.recording import read_tlog
+    from heli_sitl.logs.tlog import read_tlog
     from heli_sitl.sim import mavlink_io as mio
 
     path = tmp_path / "ap.tlog"

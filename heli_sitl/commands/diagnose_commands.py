@@ -21,8 +21,9 @@ def add_parser(sub: Any, name: str) -> None:
         "recording",
         metavar="REC",
         nargs="+",
-        help="recording (.csv), or .tlog telemetry logs of one flight (e.g. the SITL link's and a ground "
-        "station's, merged by the messages' own times)",
+        help="a flight log: PX4 .ulg, ArduPilot .bin/.log, PX4 .px4log, the recording .csv, or .tlog "
+        "telemetry logs of one flight (e.g. the SITL link's and a ground station's, merged by the "
+        "messages' own times)",
     )
     p.add_argument("--vehicle", metavar="FILE", help="vehicle TOML (default: bundled HeLion)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
@@ -34,20 +35,35 @@ def add_parser(sub: Any, name: str) -> None:
         default="estimate",
         help="for .tlog input: states from the ground-truth or the estimator messages",
     )
+    add_log_options(p)
     p.add_argument("--quiet", action="store_true", help="no progress messages on standard error")
     p.set_defaults(func=cmd_diagnose)
 
 
-def _read(paths: list[str], states: str):
-    from heli_sitl import recording
-    from heli_sitl.cli import CliError
+def add_log_options(p: Any) -> None:
+    """``--inputs`` and ``--rate``: how a flight log is read (shared with ``identify --sweep``)."""
+    p.add_argument(
+        "--inputs",
+        metavar="FILE|NAME",
+        help="input map for .ulg/.bin/.log/.px4log: a TOML file with an [inputs] table, or a shipped "
+        "map (px4-helicopter, px4-helicopter-servos, ardupilot-tradheli, ardupilot-tradheli-servos); "
+        "default: the vehicle file's [inputs], else the log firmware's shipped map",
+    )
+    p.add_argument(
+        "--rate",
+        type=float,
+        default=100.0,
+        metavar="HZ",
+        help="grid rate for .ulg/.bin/.log/.px4log (default 100 Hz)",
+    )
 
-    tlogs = [q.lower().endswith(".tlog") for q in paths]
-    if all(tlogs):
-        return recording.read_tlog(paths, states=states, average_inputs=True)
-    if len(paths) > 1:
-        raise CliError("several recordings: only .tlog logs of one flight can be given together")
-    return recording.read_csv(paths[0], min_duration_s=10.0, max_gap_factor=5.0)
+
+def read_flight(paths: list[str], args: Any, vehicle: Any, states: str = "estimate"):
+    """The recording of ``paths`` as the command's options say (input map, grid rate)."""
+    from heli_sitl import logs
+
+    inputs = args.inputs if args.inputs else getattr(vehicle, "inputs", None)
+    return logs.read(paths, inputs=inputs, states=states, rate_hz=args.rate, min_duration_s=10.0)
 
 
 def cmd_diagnose(args: Any) -> int:
@@ -57,7 +73,7 @@ def cmd_diagnose(args: Any) -> int:
 
     vehicle = load_vehicle(args.vehicle)
     effects = EffectSet.from_vehicle_file(args.vehicle)
-    rec = _read(args.recording, args.states)
+    rec = read_flight(args.recording, args, vehicle, args.states)
     name = " + ".join(Path(q).name for q in args.recording)
     t0 = time.monotonic()
 

@@ -1,6 +1,6 @@
 """The ``identify`` sub-command: the paper's five-step parameter determination.
 
-``heli-sitl identify --sweep REC.csv [REC.csv ...]`` runs step 4's frequency-domain identification
+``heli-sitl identify --sweep LOG [LOG ...]`` runs step 4's frequency-domain identification
 alone; ``heli-sitl identify STEPS.toml`` runs all five steps and writes the vehicle file.
 """
 
@@ -22,7 +22,12 @@ def add_parser(sub: Any, name: str) -> None:
         "step 4's frequency-domain identification of the coupled rotor-fuselage hover model alone.",
     )
     p.add_argument("steps", nargs="?", metavar="STEPS.toml", help="measurements file of the five steps")
-    p.add_argument("--sweep", nargs="+", metavar="REC.csv", help="hover frequency-sweep recording(s)")
+    p.add_argument(
+        "--sweep",
+        nargs="+",
+        metavar="LOG",
+        help="hover frequency-sweep recording(s): .csv, .ulg, .bin, .log, .px4log or .tlog",
+    )
     p.add_argument(
         "--vehicle",
         metavar="FILE",
@@ -39,6 +44,9 @@ def add_parser(sub: Any, name: str) -> None:
         help="fixed equivalent input delay of the model [s] (default 0, or the STEPS file's)",
     )
     p.add_argument("--json", action="store_true", help="print JSON")
+    from heli_sitl.commands.diagnose_commands import add_log_options
+
+    add_log_options(p)
     p.set_defaults(func=cmd_identify)
 
 
@@ -63,11 +71,11 @@ def cmd_identify(args: argparse.Namespace) -> int:
     if args.delay is not None and not (math.isfinite(args.delay) and 0 <= args.delay < 1.0):
         raise CliError("--delay must be a number of seconds in [0, 1)")
     if args.sweep:
+        from heli_sitl.commands.diagnose_commands import read_flight
         from heli_sitl.model.params import load_vehicle
-        from heli_sitl.recording import read_csv
 
         v = load_vehicle(args.vehicle)
-        recs = [read_csv(p, min_duration_s=10.0) for p in args.sweep]
+        recs = [read_flight([p], args, v) for p in args.sweep]
         link = flight.Linkage(v["A_lon"], v["B_lat"], v["C_lon"], v["D_lat"], v["K_sb"])
         fit = flight.identify_hover(
             recs,

@@ -178,7 +178,9 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     if args.max_step <= 0:
         raise CliError("--max-step must be positive")
     vehicle = _vehicle(args)
-    t, U = recording.read_inputs_csv(args.inputs)
+    from heli_sitl.logs.csv import read_inputs_csv
+
+    t, U = read_inputs_csv(args.inputs)
     if np.any(np.abs(U) > 1.0):
         raise CliError(f"{args.inputs}: inputs must lie in [-1, 1]")
     tr = trim(vehicle, u=args.u)

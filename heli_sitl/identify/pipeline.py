@@ -18,9 +18,9 @@ from typing import Any
 
 from heli_sitl.identify import airfoils, finetune, flight, measurements
 from heli_sitl.identify.measurements import MeasurementError
+from heli_sitl.logs import read as read_log
 from heli_sitl.model.flapping import lock_number_mr, lock_number_sb, tau_mr_of, tau_sb_of
 from heli_sitl.model.params import SCHEMA, Vehicle, vehicle_from_dict
-from heli_sitl.recording import read_csv
 
 AIRFOIL_PARAMS = {
     "main_rotor_blade": "C_la_mr",
@@ -322,7 +322,7 @@ def run(path: str | Path, delay_s: float | None = None) -> Result:
     P.update(s3)
     # step 4: pirouette, then the frequency-domain identification
     fl_doc = doc["flight"]
-    pir = read_csv(base / str(_get(fl_doc, "pirouette", "flight")))
+    pir = read_log(base / str(_get(fl_doc, "pirouette", "flight")))
     ka = flight.pirouette_gain(pir)
     P["K_a"] = Determined(ka.value, 4, "pirouette, r / delta_ped", {"residual_rad_s": ka.residual, "n": ka.n})
     kpka, kika = P.pop("_KP_Ka"), P.pop("_KI_Ka")
@@ -335,7 +335,7 @@ def run(path: str | Path, delay_s: float | None = None) -> Result:
     sweeps_files = _get(fl_doc, "sweeps", "flight")
     if isinstance(sweeps_files, str):
         sweeps_files = [sweeps_files]
-    recs = [read_csv(base / str(f)) for f in sweeps_files]
+    recs = [read_log(base / str(f)) for f in sweeps_files]
     link = flight.Linkage(
         P["A_lon"].value, P["B_lat"].value, P["C_lon"].value, P["D_lat"].value, P["K_sb"].value
     )

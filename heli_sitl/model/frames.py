@@ -119,8 +119,16 @@ def euler_to_quat(phi: float, theta: float, psi: float) -> np.ndarray:
     return np.array(euler_to_wxyz(phi, theta, psi))
 
 
-def quat_to_euler(q: np.ndarray) -> tuple[float, float, float]:
-    """3-2-1 Euler angles (phi, theta, psi) from a quaternion (w, x, y, z), body to NED."""
+def quat_to_euler(q: np.ndarray) -> tuple:
+    """3-2-1 Euler angles (phi, theta, psi) from a quaternion (w, x, y, z), body to NED; ``q`` of
+    shape (4,) gives floats, (n, 4) gives arrays of n."""
+    if np.ndim(q) == 2:
+        w, x, y, z = (np.asarray(q, dtype=float) / np.linalg.norm(q, axis=1, keepdims=True)).T
+        return (
+            np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y)),
+            np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0)),
+            np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)),
+        )
     w, x, y, z = (float(c) for c in q)
     n = math.sqrt(w * w + x * x + y * y + z * z)
     w, x, y, z = w / n, x / n, y / n, z / n

@@ -3,7 +3,9 @@
 A candidate is a set of free parameters (with bounds, start values and scale) and a map from
 their values to a model spec. Effects come from ``heli_sitl.effects.CATALOG``; parameter
 candidates are the vehicle parameters whose file gives fitting limits (``limits = [low, high]``),
-reported as ``parameter:<name>``.
+reported as ``parameter:<name>``, and the input gains ``parameter:input_gain_<axis>``: a factor on
+one of the four inputs as the log's input map gives them (a map whose gain is off, or whose sign is
+reversed, is caught as such, not as new physics).
 """
 
 from __future__ import annotations
@@ -87,10 +89,49 @@ def parameter_candidate(vehicle, name: str) -> Candidate:
     )
 
 
+# input gain k of each axis: the model sees k * delta, i.e. its linkage gains on that input scaled
+# by k (Eqs 14, 47-48, 50: theta_col = K_col delta_col + theta_col_0, the cyclic gains A_lon, C_lon /
+# B_lat, D_lat, the gyro's pedal gain K_a); k < 0 means the map's sign is reversed
+INPUT_GAINS: dict[str, tuple[str, ...]] = {
+    "lat": ("B_lat", "D_lat"),
+    "lon": ("A_lon", "C_lon"),
+    "col": ("K_col",),
+    "ped": ("K_a",),
+}
+INPUT_GAIN_RANGE = (-2.0, 2.0)
+
+
+@dataclass(frozen=True)
+class InputGainCandidate(Candidate):
+    """``parameter:input_gain_<axis>``: the input scaled by a factor (the linkage gains of the base
+    vehicle times it, so that refits never compound)."""
+
+    base: tuple[tuple[str, float], ...] = ()
+
+    def spec(self, current: ModelSpec, values: dict[str, float]) -> ModelSpec:
+        k = values[self.target]
+        return ModelSpec(current.vehicle.with_values(**{n: k * v for n, v in self.base}), current.effects)
+
+    @property
+    def main(self) -> str:
+        return self.target
+
+
+def input_gain_candidate(vehicle, axis: str) -> Candidate:
+    name = f"input_gain_{axis}"
+    lo, hi = INPUT_GAIN_RANGE
+    base = tuple((n, vehicle.entries[n].value) for n in INPUT_GAINS[axis])
+    return InputGainCandidate(
+        f"parameter:{name}", "parameter", (Free(name, "1", lo, hi, 1.0, False, 1.0),), name, base
+    )
+
+
 def all_candidates(vehicle) -> list[Candidate]:
-    """Every effect of the catalog, then every vehicle parameter with fitting limits."""
+    """Every effect of the catalog, then every vehicle parameter with fitting limits, then the
+    four input gains."""
     out = [effect_candidate(n) for n in CATALOG]
     out += [parameter_candidate(vehicle, n) for n, e in vehicle.entries.items() if e.limits is not None]
+    out += [input_gain_candidate(vehicle, a) for a in INPUT_GAINS]
     return out
 
 

@@ -10,13 +10,15 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from heli_sitl.identify import flight, sweeps
+from heli_sitl.logs.csv import read_csv
 from heli_sitl.model import hover_model as hm
-from heli_sitl.recording import Recording, read_csv, write_csv
+from heli_sitl.recording import Recording, write_csv
 
 CLI = [sys.executable, "-c", "import sys; from heli_sitl.cli import main; sys.exit(main())"]
 
@@ -172,6 +174,39 @@ def test_cli_sweep_json(helion_sweeps):
     assert set(data["parameters"]) == set(flight.PARAM_NAMES)
     assert data["J_ave"] < 100
     assert len(data["eigenvalues"]) == 4
+
+
+def _identify_json(capsys, paths) -> dict:
+    from heli_sitl import cli
+
+    assert cli.main(["identify", "--sweep", *map(str, paths), "--json"]) == 0
+    return json.loads(capsys.readouterr().out)
+
+
+def test_step4_on_the_sweeps_as_px4_ulogs_and_as_the_documented_20_columns(helion_sweeps, tmp_path, capsys):
+    """The same sweeps written as PX4 ULogs (topics at their own stamps, estimator-like attitude,
+    the setpoints PX4 logs) and as the documented 20-column CSV (no a_s, b_s): step 4 gives the
+    CSV's L_bs, M_as and tau_e within 2 %."""
+    sys.path.insert(0, str(Path(__file__).parent))
+    from _flightlogs import flight_from_recording, write_px4_ulog
+
+    csv = _identify_json(capsys, helion_sweeps)["parameters"]
+    ulogs, doc20 = [], []
+    for p in helion_sweeps:
+        rec = read_csv(p)
+        fl = flight_from_recording(rec)
+        u = tmp_path / f"{p.stem}.ulg"
+        write_px4_ulog(fl, u, seed=5, landed=np.zeros(len(rec), dtype=bool))
+        ulogs.append(u)
+        lines = p.read_text().splitlines()
+        keep = [i for i, h in enumerate(lines[0].split(",")) if h not in ("a_s", "b_s")]
+        c = tmp_path / f"{p.stem}_20.csv"
+        c.write_text("\n".join(",".join(ln.split(",")[i] for i in keep) for ln in lines) + "\n")
+        doc20.append(c)
+    for paths in (ulogs, doc20):
+        got = _identify_json(capsys, paths)["parameters"]
+        for k in ("L_bs", "M_as", "tau_e"):
+            assert got[k]["value"] == pytest.approx(csv[k]["value"], rel=0.02), (paths[0].suffix, k)
 
 
 def test_cli_errors_are_one_line(tmp_path):

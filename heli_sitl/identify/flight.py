@@ -196,9 +196,31 @@ def hover_responses(
     windows_s: Sequence[float] = DEFAULT_WINDOWS_S,
     omega: np.ndarray | None = None,
 ) -> fr.MisoResponse:
-    """Conditioned responses of (p, q) to (delta_lat, delta_lon) from hover sweep recordings."""
+    """Conditioned responses of (p, q) to (delta_lat, delta_lon) from hover sweep recordings.
+
+    Only delta_lat, delta_lon, p and q are used (the flapping, position, heading and accelerometer
+    need not be recorded); each segment of a recording is a record of its own (the spectra never
+    reach across a gap)."""
     if not recordings:
         raise IdentificationError("no sweep recordings given")
+    parts = []
+    for rec in recordings:
+        for name in ("delta_lat", "delta_lon", "p", "q"):
+            if not rec.recorded(name):
+                raise IdentificationError(
+                    f"{rec.source or 'sweep'}: {name} is not recorded (step 4 needs it)"
+                )
+        for k in range(len(rec.segments)):
+            seg = rec.segment(k)
+            cols = np.column_stack([seg.column(c) for c in ("delta_lat", "delta_lon", "p", "q")])
+            if not np.all(np.isfinite(cols)):
+                raise IdentificationError(
+                    f"{rec.source or 'sweep'}: delta_lat, delta_lon, p or q not recorded over part of "
+                    f"segment {k + 1} (t = {seg.time[0]:.2f}-{seg.time[-1]:.2f} s)"
+                )
+            if len(seg) > 1:
+                parts.append(seg)
+    recordings = parts
     dts = [rec.sample_period for rec in recordings]
     if max(dts) - min(dts) > 1e-6 * max(dts):
         raise IdentificationError(f"sweep recordings have different sample periods {sorted(set(dts))} s")

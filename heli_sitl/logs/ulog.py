@@ -1,4 +1,5 @@
-"""PX4 ULog (``.ulg``), read with pyulog.
+"""PX4 ULog (``.ulg``), read with pyulog (the definitions; the data section indexed by a compiled
+scan of its message headers and decoded topic by topic with numpy, or by pyulog where damaged).
 
 Topics (instance 0; time stamps ``timestamp_sample`` where the topic has it, else ``timestamp``):
 
@@ -31,6 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from heli_sitl import inputmap as im
+from heli_sitl.compiled import kernel
 from heli_sitl.logs import common as C
 from heli_sitl.logs import grid as G
 from heli_sitl.recording import Recording, RecordingError
@@ -50,6 +52,139 @@ STATE_TOPICS = (
 SETPOINT_TOPICS = ("vehicle_torque_setpoint", "vehicle_thrust_setpoint", "actuator_controls_0")
 PITCH_CURVE = tuple(f"CA_HELI_PITCH_C{i}" for i in range(5))
 _FIELD = re.compile(r"^([A-Za-z0-9_]+)\.(.+)$")
+
+
+# --- the data section, read fast ------------------------------------------------------------------
+# pyulog parses the definitions (header, formats, info, parameters); its data parser handles one
+# message at a time in Python (about 4 us each: 14 s for a 20-minute log of 3.5 million messages).
+# Here the data section is indexed by a compiled scan of the message headers and each topic's
+# records are decoded at once with numpy; a damaged section (an unknown message type) is left to
+# pyulog's parser, which resynchronises on the sync markers.
+_ULOG_NP = {
+    "int8_t": "i1", "uint8_t": "u1", "int16_t": "<i2", "uint16_t": "<u2", "int32_t": "<i4",
+    "uint32_t": "<u4", "int64_t": "<i8", "uint64_t": "<u8", "float": "<f4", "double": "<f8",
+    "bool": "u1", "char": "S1",
+}  # fmt: skip
+_KNOWN_TYPES = np.zeros(256, dtype=np.bool_)
+for _c in "FIMPQADRLCSOB":
+    _KNOWN_TYPES[ord(_c)] = True
+
+
+@kernel
+def _scan(buf, pos, known, offs, ids):  # pragma: no cover - compiled
+    """Offsets and ids of the D (data) and A (subscription) messages from ``pos``, up to the
+    arrays' capacity: (count, next position, damaged)."""
+    n = 0
+    end = buf.shape[0]
+    while pos + 3 <= end and n < offs.shape[0]:
+        size = np.int64(buf[pos]) | (np.int64(buf[pos + 1]) << 8)
+        kind = buf[pos + 2]
+        if not known[kind]:
+            return n, pos, True
+        if pos + 3 + size > end:
+            return n, end, False  # a message cut by the end of the file
+        if kind == 68 or kind == 65:  # 'D', 'A'
+            offs[n] = pos
+            ids[n] = (np.int64(buf[pos + 3]) | (np.int64(buf[pos + 4]) << 8)) if kind == 68 else -1
+            n += 1
+        pos += 3 + size
+    return n, pos, False
+
+
+@kernel
+def _gather(buf, offs, skip, width, out):  # pragma: no cover - compiled
+    for i in range(offs.shape[0]):
+        o = offs[i] + skip
+        for j in range(width):
+            out[i, j] = buf[o + j]
+
+
+def _flat_fields(formats: dict, name: str, prefix: str = "") -> list[tuple[str, str]]:
+    """(field name as pyulog names it, numpy type) of a format, nested types and arrays flattened."""
+    out: list[tuple[str, str]] = []
+    for typ, n, fname in formats[name].fields:
+        names = [f"{prefix}{fname}[{i}]" for i in range(n)] if n > 0 else [prefix + fname]
+        for nm in names:
+            if typ in _ULOG_NP:
+                out.append((nm, _ULOG_NP[typ]))
+            else:
+                out += _flat_fields(formats, typ, nm + ".")
+    return out
+
+
+class _Definitions:
+    """What pyulog parsed of the definitions, and where the data section starts."""
+
+    def __init__(self, path: str) -> None:
+        import io
+
+        from pyulog import ULog
+
+        class Handle(io.BufferedReader):
+            def close(self) -> None:
+                self.stop = self.tell()
+                super().close()
+
+        fh = Handle(io.FileIO(path, "rb"))
+        self.ulog = ULog(fh, parse_header_only=True, disable_str_exceptions=True)
+        self.data_start = fh.stop
+
+
+def _read_fast(path: str, names: set[str]) -> tuple[object, dict[str, C.Topic]] | None:
+    """(pyulog's definitions, instance 0 of each topic in ``names``), or None when the data
+    section is damaged (then pyulog reads it)."""
+    d = _Definitions(path)
+    ulog = d.ulog
+    if ulog.has_data_appended:
+        return None
+    buf = np.fromfile(path, dtype=np.uint8)
+    offs_all, ids_all = [], []
+    pos = d.data_start
+    cap = 1 << 20
+    while True:
+        offs = np.empty(cap, dtype=np.int64)
+        ids = np.empty(cap, dtype=np.int64)
+        n, pos, damaged = _scan(buf, pos, _KNOWN_TYPES, offs, ids)
+        if damaged:
+            return None
+        offs_all.append(offs[:n])
+        ids_all.append(ids[:n])
+        if n < cap:
+            break
+    offs = np.concatenate(offs_all)
+    ids = np.concatenate(ids_all)
+    subs: dict[int, tuple[str, int]] = {}
+    for o in offs[ids < 0]:
+        size = int(buf[o]) | (int(buf[o + 1]) << 8)
+        multi = int(buf[o + 3])
+        msg_id = int(buf[o + 4]) | (int(buf[o + 5]) << 8)
+        subs[msg_id] = (bytes(buf[o + 6 : o + 3 + size]).decode("utf-8", "replace"), multi)
+    formats = ulog._message_formats
+    data = ids >= 0
+    offs, ids = offs[data], ids[data]
+    topics: dict[str, C.Topic] = {}
+    for msg_id, (name, multi) in subs.items():
+        if name not in names or multi != 0 or name not in formats:
+            continue
+        sel = offs[ids == msg_id]
+        if len(sel) == 0:
+            continue
+        fields = _flat_fields(formats, name)
+        while fields and fields[-1][0].startswith("_padding"):  # not written at a message's end
+            fields.pop()
+        dtype = np.dtype([(f"f{i}", t) for i, (_, t) in enumerate(fields)])
+        sizes = buf[sel].astype(np.int64) | (buf[sel + 1].astype(np.int64) << 8)
+        if np.any(sizes - 2 < dtype.itemsize):
+            return None
+        raw = np.empty((len(sel), dtype.itemsize), dtype=np.uint8)
+        _gather(buf, sel, 5, dtype.itemsize, raw)
+        rec = raw.view(dtype).ravel()
+        cols = {f: rec[f"f{i}"] for i, (f, _) in enumerate(fields) if not f.startswith("_padding")}
+        stamp = cols.get("timestamp_sample")
+        if stamp is None or not np.all(stamp > 0):
+            stamp = cols["timestamp"]
+        topics[name] = C.Topic(name, np.asarray(stamp, dtype=float) * 1e-6, cols)
+    return ulog, topics
 
 
 def _topics(ulog, names: set[str]) -> dict[str, C.Topic]:
@@ -137,12 +272,16 @@ def read_ulog(
         wanted |= _topic_of(s, {})
     wanted |= {"actuator_servos", "actuator_motors", *SETPOINT_TOPICS}
     try:
-        ulog = ULog(str(path), message_name_filter_list=sorted(wanted), disable_str_exceptions=True)
+        fast = _read_fast(str(path), wanted)
+        if fast is not None:
+            ulog, topics = fast
+        else:
+            ulog = ULog(str(path), message_name_filter_list=sorted(wanted), disable_str_exceptions=True)
+            topics = _topics(ulog, wanted)
     except Exception as exc:  # pyulog raises several kinds on a damaged file
         raise RecordingError(f"{where}: not a readable ULog ({type(exc).__name__}: {exc})") from None
     params = dict(ulog.initial_parameters)
     info = ulog.msg_info_dict
-    topics = _topics(ulog, wanted)
     meta: dict = {
         "format": "ulog",
         "firmware": f"PX4 {info.get('ver_sw_branch', '')} {str(info.get('ver_sw', ''))[:8]}".strip(),

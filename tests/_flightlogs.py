@@ -327,8 +327,9 @@ def write_px4_ulog(
         "vehicle_status", us(np.array([t0])), {"arming_state": np.array([2]), "vehicle_type": np.array([1])}
     )
     for name, hz in (extra_topics or {}).items():
-        w.format(name, [("uint64_t", "timestamp_sample"), ("uint32_t", "device_id"), ("float", "x"),
-                        ("float", "y"), ("float", "z"), ("float", "temperature"), ("uint32_t", "error_count")])  # fmt: skip
+        fields = [("uint64_t", "timestamp_sample"), ("uint32_t", "device_id")]
+        fields += [("float", n) for n in ("x", "y", "z", "temperature")] + [("uint32_t", "error_count")]
+        w.format(name, fields)
         tx = _times(t0, t1, hz, rng)
         xyz = rng.standard_normal((len(tx), 3))
         w.data(name, us(tx), {"timestamp_sample": us(tx), "x": xyz[:, 0], "y": xyz[:, 1], "z": xyz[:, 2]})

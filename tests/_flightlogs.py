@@ -17,7 +17,6 @@ and the H3-120 servos' PWM by AP_MotorsHeli_Swash's mixing.
 from __future__ import annotations
 
 import math
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -55,8 +54,9 @@ class Flight:
 
 def flight_from_sitl(truth_csv: Path, tlog: Path) -> Flight:
     rec = read_csv(truth_csv)
-    os.environ["MAVLINK20"] = "1"
     from pymavlink import mavutil
+
+    from heli_sitl.mavlink import dialect  # noqa: F401  (MAVLink 2, the common dialect)
 
     log = mavutil.mavlink_connection(str(tlog), dialect="common")
     ts, gy, ac = [], [], []

@@ -73,8 +73,8 @@ VTOL_MAV_TYPES = {
 
 
 def mav_type_name(n: int) -> str:
-    """``MAV_TYPE_HELICOPTER`` etc. from pymavlink's common dialect (the number if unknown)."""
-    from pymavlink.dialects.v20 import common
+    """``MAV_TYPE_HELICOPTER`` etc. from the project's MAVLink dialect (the number if unknown)."""
+    from heli_sitl.mavlink import mavlink as common
 
     if int(n) in VTOL_MAV_TYPES:
         return VTOL_MAV_TYPES[int(n)]

@@ -64,8 +64,9 @@ def read_tlog(
     are merged by the messages' own time fields (``time_usec``, ``time_boot_ms``: the simulated
     clock the SITL and the autopilot share), not by the logs' arrival stamps.
 
-    Inputs: ``HIL_ACTUATOR_CONTROLS`` controls[0..3] as the SITL applies them (clamped, a non-finite
-    channel keeps its last value), held from each message to the next (zero before the first); the
+    Inputs: ``HIL_ACTUATOR_CONTROLS`` controls[0..3] as the SITL applies them (its actuator rules,
+    :func:`heli_sitl.sim.actuators.held_inputs`: clamped, a non-finite channel keeps its last value;
+    the rotor runs when commanded and armed), held from each message to the next (zero before the first); the
     row holds the command in force at its time, or with ``average_inputs`` the mean command over its
     sample period (for a diagnosis, when the commands come faster than the states).
     States, one row per state message:
@@ -81,10 +82,8 @@ def read_tlog(
     Time starts at the first message. Geodetic positions become NED about ``home`` (lat, lon
     [deg], alt [m] MSL of the ground), by default the log's ``GPS_GLOBAL_ORIGIN``, else the first
     position. The flapping angles a_s, b_s are not in these messages: their columns are NaN.
-    ``extra`` holds ``rotor_run`` and ``armed``.
+    ``extra`` holds ``rotor_run`` (commanded and armed, as the SITL runs it) and ``armed``.
     """
-    import os
-
     from heli_sitl.model.frames import euler_to_quat, geodetic_to_ned, quat_to_euler, quat_to_R
 
     if states not in ("truth", "estimate"):
@@ -94,8 +93,10 @@ def read_tlog(
     for q in paths:
         if not Path(q).is_file():
             raise RecordingError(f"{q}: no such file")
-    os.environ["MAVLINK20"] = "1"
     from pymavlink import mavutil
+
+    from heli_sitl.mavlink import dialect  # noqa: F401  (MAVLink 2, the common dialect)
+    from heli_sitl.sim.actuators import held_inputs
 
     types = ["HIL_ACTUATOR_CONTROLS", "GPS_GLOBAL_ORIGIN"]
     types += ["HIL_STATE_QUATERNION"] if states == "truth" else ["ATTITUDE", "LOCAL_POSITION_NED"]
@@ -129,9 +130,8 @@ def read_tlog(
     g0 = 9.80665
     nan = math.nan  # the flapping angles a_s, b_s are not in these messages
     cmd_t: list[float] = []
-    cmd_u: list[list[float]] = []
-    cmd_extra: list[tuple[float, float]] = []
-    last_u, last_run = [0.0, 0.0, 0.0, 0.0], 0.0
+    cmd_c: list[list[float]] = []
+    cmd_mode: list[int] = []
     rows: list[tuple[float, list[float]]] = []
     acc_t: list[float] = []
     acc_v: list[list[float]] = []
@@ -143,14 +143,9 @@ def read_tlog(
         t = round(ts - t0, 6) if math.isfinite(ts) else 0.0
         kind = m.get_type()
         if kind == "HIL_ACTUATOR_CONTROLS":
-            # as the SITL applies them: clamped to [-1, 1], a non-finite channel holds its last value
-            c = list(m.controls)
-            last_u = [max(-1.0, min(1.0, v)) if math.isfinite(v) else last_u[i] for i, v in enumerate(c[:4])]
-            if math.isfinite(c[4]):
-                last_run = 1.0 if c[4] >= 0.5 else 0.0
             cmd_t.append(t)
-            cmd_u.append(last_u)
-            cmd_extra.append((last_run, 1.0 if m.mode & 128 else 0.0))
+            cmd_c.append(list(m.controls))
+            cmd_mode.append(int(m.mode))
         elif kind == "GPS_GLOBAL_ORIGIN" and home is None:
             origin = (m.latitude * 1e-7, m.longitude * 1e-7, m.altitude * 1e-3)
         elif kind == "HIL_STATE_QUATERNION":
@@ -212,14 +207,16 @@ def read_tlog(
     run = np.zeros(len(time_))
     armed = np.zeros(len(time_))
     tc = np.array(cmd_t)
-    U = _held_mean(tc, np.array(cmd_u).reshape(-1, 4), time_) if average_inputs else np.zeros((len(time_), 4))
-    if cmd_t:
+    # the SITL's actuator rules, applied in time order to the recorded messages
+    rules = held_inputs(np.array(cmd_c).reshape(len(cmd_t), -1), np.array(cmd_mode)) if cmd_t else None
+    cmd_u = rules["u"] if rules is not None else np.zeros((0, 4))
+    U = _held_mean(tc, cmd_u, time_) if average_inputs else np.zeros((len(time_), 4))
+    if rules is not None:
         idx = np.searchsorted(tc, time_, side="right") - 1
         ok = idx >= 0
         if not average_inputs:
-            U[ok] = np.array(cmd_u)[idx[ok]]
-        ex = np.array(cmd_extra)
-        run[ok], armed[ok] = ex[idx[ok], 0], ex[idx[ok], 1]
+            U[ok] = cmd_u[idx[ok]]
+        run[ok], armed[ok] = rules["run"][idx[ok]], rules["armed"][idx[ok]]
     return Recording(
         time=time_,
         inputs=U,

@@ -63,6 +63,15 @@ REAL = {
 }
 
 
+@pytest.fixture(scope="module", autouse=True)
+def _diagnosis_built():
+    """The diagnose command's kernels built before (nothing on a warm cache): on a cold one its
+    first run says so on standard error, which is not the one-line answer these tests read."""
+    from heli_sitl import warmup
+
+    warmup.ensure(cli.COMPILES["diagnose"], "tests")
+
+
 def _one_line(capsys, *argv: str) -> str:
     """Run the command in-process: exit status 2, one line on standard error, no traceback."""
     code = cli.main(list(argv))

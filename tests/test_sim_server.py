@@ -12,6 +12,8 @@ import pytest
 
 from heli_sitl.harness.client import SimClient
 from heli_sitl.harness.launch import start_sitl
+from heli_sitl.logs.csv import read_csv
+from heli_sitl.logs.tlog import read_tlog
 from heli_sitl.mavlink.dialect import (
     ACCEL_BITS,
     BARO_BITS,
@@ -21,8 +23,6 @@ from heli_sitl.mavlink.dialect import (
     MSG_HIL_STATE_QUATERNION,
     mavlink,
 )
-from heli_sitl.logs.csv import read_csv
-from heli_sitl.logs.tlog import read_tlog
 
 PERIOD = 4000
 FLAT = 0.075 / 0.165  # delta_col of zero collective pitch (theta_col_0 / -K_col, Table 3)

@@ -256,11 +256,11 @@ def test_scenario_file_errors(tmp_path):
 
 
 def test_read_tlog_estimate_states(tmp_path):
+    from heli_sitl.logs.tlog import read_tlog
     from heli_sitl.mavlink.codecs import pack_hil_actuator_controls
     from heli_sitl.mavlink.dialect import link
     from heli_sitl.mavlink.framing import pack
     from heli_sitl.mavlink.tlog import TlogWriter
-    from heli_sitl.logs.tlog import read_tlog
 
     path = tmp_path / "ap.tlog"
     mav = link(1, 1)

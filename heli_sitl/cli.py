@@ -21,6 +21,7 @@ COMMANDS: dict[str, str] = {
     "simulate": "model_commands",
     "identify": "identify_commands",
     "fly": "fly_commands",
+    "campaign": "campaign_commands",
     "run": "run_commands",
     "sim": "sim_commands",
     "monitor": "sim_commands",

@@ -1,0 +1,1 @@
+"""The harness around the simulator: launchers, ``fly`` scoring, campaigns of many runs."""

@@ -1,0 +1,195 @@
+"""The results of a campaign: one row per run, recorded as each run finishes, each run once.
+
+Two files in the campaign directory hold the same rows:
+
+- ``results.jsonl``, the journal: one JSON line appended (and flushed to disk) per finished run.
+  It survives a kill at any moment (a torn last line is ignored) and is what ``--resume`` reads.
+- ``results.parquet`` (``results.csv`` where pyarrow is absent), the table: rewritten from the rows
+  as runs finish (at most every :data:`FLUSH_INTERVAL_S`, and at the end), always by an atomic
+  rename, so a reader never sees a half-written file.
+
+A row is flat: the run's id and labels (its parameters), ``status``, ``passed``, ``reason``,
+``failures`` (JSON list), the metrics as ``m_<name>``, then facts about the execution (wall time,
+worker, CPU costs). Adding a run id that is already recorded does nothing: a run retried on another
+worker, or finished twice, appears once.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import time
+from pathlib import Path
+from typing import Any
+
+FLUSH_INTERVAL_S = 2.0
+JOURNAL = "results.jsonl"
+FIRST = [
+    "run_id",
+    "kind",
+    "group",
+    "mission",
+    "seed",
+    "wind_speed_m_s",
+    "wind_from_deg",
+    "turbulence_sigma_m_s",
+    "sensors",
+    "vehicle",
+    "effects",
+    "magnitude",
+    "status",
+    "passed",
+    "reason",
+    "failures",
+]
+FACTS_FIRST = ["wall_s", "worker", "cpus", "started_unix_s"]
+
+
+def have_pyarrow() -> bool:
+    try:
+        import pyarrow
+        import pyarrow.parquet  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def make_row(kind: str, labels: dict[str, Any], result: dict[str, Any]) -> dict[str, Any]:
+    """The table row of a run from its labels and the result :func:`runner.execute` returned."""
+    row: dict[str, Any] = {"run_id": result["run_id"], "kind": kind, **labels}
+    row["status"] = result["status"]
+    row["passed"] = result["status"] == "pass"
+    row["reason"] = result.get("reason", "")
+    row["failures"] = json.dumps(result.get("failures", []))
+    for k, v in sorted(result.get("metrics", {}).items()):
+        row[f"m_{k}"] = float(v)
+    for k in FACTS_FIRST:
+        row[k] = result.get(k)
+    for k, v in sorted(result.get("facts", {}).items()):
+        row.setdefault(k, v)
+    return row
+
+
+def _columns(rows: list[dict[str, Any]]) -> list[str]:
+    seen: dict[str, None] = {}
+    for r in rows:
+        for k in r:
+            seen.setdefault(k, None)
+    metrics = sorted(k for k in seen if k.startswith("m_"))
+    facts = [k for k in FACTS_FIRST if k in seen]
+    rest = sorted(k for k in seen if k not in FIRST and k not in metrics and k not in facts)
+    return [k for k in FIRST if k in seen] + metrics + facts + rest
+
+
+class ResultTable:
+    """The rows of one campaign directory: loaded from its journal, extended as runs finish."""
+
+    def __init__(self, directory: Path, parquet: bool | None = None) -> None:
+        self.dir = directory
+        self.dir.mkdir(parents=True, exist_ok=True)
+        self.parquet = have_pyarrow() if parquet is None else parquet
+        self.rows: dict[str, dict[str, Any]] = {}
+        self._last_flush = 0.0
+        self._dirty = False
+        self.torn = 0  # journal lines that could not be read (a write cut short by a kill)
+        jpath = self.dir / JOURNAL
+        if jpath.is_file():
+            for line in jpath.read_text(encoding="utf-8").splitlines():
+                try:
+                    row = json.loads(line)
+                except json.JSONDecodeError:
+                    self.torn += 1
+                    continue
+                self.rows.setdefault(row["run_id"], row)
+        self._journal = open(jpath, "a", encoding="utf-8")
+
+    @property
+    def path(self) -> Path:
+        return self.dir / ("results.parquet" if self.parquet else "results.csv")
+
+    def __contains__(self, run_id: str) -> bool:
+        return run_id in self.rows
+
+    def __len__(self) -> int:
+        return len(self.rows)
+
+    def add(self, row: dict[str, Any]) -> bool:
+        """Record a finished run (journal first); False if its id is already recorded."""
+        if row["run_id"] in self.rows:
+            return False
+        self._journal.write(json.dumps(row, allow_nan=True) + "\n")
+        self._journal.flush()
+        os.fsync(self._journal.fileno())
+        self.rows[row["run_id"]] = row
+        self._dirty = True
+        self.flush(force=False)
+        return True
+
+    def flush(self, force: bool = True) -> None:
+        """Rewrite the table file (atomically) if rows were added since the last write."""
+        now = time.monotonic()
+        if not self._dirty or (not force and now - self._last_flush < FLUSH_INTERVAL_S):
+            return
+        rows = list(self.rows.values())
+        tmp = self.path.with_name(self.path.name + ".tmp")
+        if self.parquet:
+            _write_parquet(rows, tmp)
+        else:
+            _write_csv(rows, tmp)
+        os.replace(tmp, self.path)
+        self._last_flush = now
+        self._dirty = False
+
+    def close(self) -> None:
+        self.flush(force=True)
+        self._journal.close()
+
+
+def _arrow_column(values: list[Any]):
+    import pyarrow as pa
+
+    present = [v for v in values if v is not None]
+    if present and all(isinstance(v, bool) for v in present):
+        return pa.array(values, type=pa.bool_())
+    if present and all(isinstance(v, int) and not isinstance(v, bool) for v in present):
+        return pa.array(values, type=pa.int64())
+    if present and all(isinstance(v, int | float) and not isinstance(v, bool) for v in present):
+        return pa.array([None if v is None else float(v) for v in values], type=pa.float64())
+    return pa.array([None if v is None else (v if isinstance(v, str) else json.dumps(v)) for v in values],
+                    type=pa.string())  # fmt: skip
+
+
+def _write_parquet(rows: list[dict[str, Any]], path: Path) -> None:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    cols = _columns(rows)
+    table = pa.table({c: _arrow_column([r.get(c) for r in rows]) for c in cols})
+    pq.write_table(table, path)
+
+
+def _write_csv(rows: list[dict[str, Any]], path: Path) -> None:
+    cols = _columns(rows)
+    with open(path, "w", newline="", encoding="utf-8") as fh:
+        w = csv.writer(fh)
+        w.writerow(cols)
+        for r in rows:
+            w.writerow(["" if r.get(c) is None else _cell(r.get(c)) for c in cols])
+
+
+def _cell(v: Any) -> Any:
+    if isinstance(v, float) and math.isnan(v):
+        return "nan"
+    return v
+
+
+def read_table(path: Path) -> list[dict[str, Any]]:
+    """The rows of a written table file (Parquet or CSV), as dicts (CSV cells stay strings)."""
+    if path.suffix == ".parquet":
+        import pyarrow.parquet as pq
+
+        return pq.read_table(path).to_pylist()
+    with open(path, newline="", encoding="utf-8") as fh:
+        return list(csv.DictReader(fh))

@@ -556,6 +556,14 @@ class _Context:
     mission_defs: dict[str, Any]
     mission_paths: dict[str, Path] = field(default_factory=dict)
     _missions: dict[str, dict[str, Any]] = field(default_factory=dict)
+    _checked: dict[str, Any] = field(default_factory=dict)  # validated documents by canonical JSON
+
+    def _once(self, what: str, doc: Any, check: Any) -> Any:
+        """``check()`` once per distinct document (many runs share a vehicle or a scenario)."""
+        key = what + json.dumps(doc, sort_keys=True, default=str)
+        if key not in self._checked:
+            self._checked[key] = check()
+        return self._checked[key]
 
     # missions ---------------------------------------------------------------------------------
     def missions(self, w: _Where, v: Any) -> list[str]:
@@ -713,7 +721,11 @@ class _Context:
             "magnitude": case.magnitude,
         }
         custom = bool(variant.values or case.effects)
-        vehicle_text = self._vehicle_text(variant, case) if custom else None
+        vehicle_text = (
+            self._once("vehicle", [variant.values, case.effects], lambda: self._vehicle_text(variant, case))
+            if custom
+            else None
+        )
         canon: dict[str, Any] = {
             "kind": self.kind,
             "vehicle": {"base": _digest(self.vehicle_text), "values": variant.values},
@@ -786,7 +798,7 @@ class _Context:
 
         scen = copy.deepcopy(mission["scenario"])
         scen.setdefault("format", 1)
-        base = scenario_from_dict(scen, "scenario")
+        base = self._once("base", scen, lambda: scenario_from_dict(scen, "scenario"))
         seed = a.get("seeds", base.seed if base.seed is not None else 1)
         # steady wind: the mission's unless an axis gives speed or direction (the other kept)
         n, e, _d = base.physics.wind.steady_ned
@@ -815,7 +827,8 @@ class _Context:
             scen["sensors"] = merged
         scen.pop("seed", None)
         try:
-            scenario_from_dict(scen, f"{self.W.path}: sensors.{profile} in mission {mission['name']}")
+            where = f"{self.W.path}: sensors.{profile} in mission {mission['name']}"
+            self._once("scenario", scen, lambda: scenario_from_dict(scen, where))
         except ScenarioError as exc:
             raise SpecError(str(exc)) from None
         labels.update(

@@ -130,7 +130,8 @@ class Page:
 
 def check_page(browser_http: str, page: Path, shot: Path) -> list[str]:
     """Load ``page``; the problems found (empty: none). Saves a full-page screenshot to ``shot``."""
-    with urllib.request.urlopen(f"{browser_http}/json/new?about:blank", timeout=30) as r:
+    req = urllib.request.Request(f"{browser_http}/json/new?about:blank", method="PUT")  # Chrome 111 on: PUT
+    with urllib.request.urlopen(req, timeout=30) as r:
         target = json.loads(r.read())
     pg = Page(target["webSocketDebuggerUrl"])
     for domain in ("Page", "Runtime", "Log", "Network"):

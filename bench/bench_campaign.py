@@ -61,9 +61,11 @@ def overhead_engine(n: int, tmp: Path) -> float:
     engine.runner = types.SimpleNamespace(execute=_noop_execute, WORKERS_ENV=runner.WORKERS_ENV)
     try:
         with open(os.devnull, "w") as quiet:
+            c0 = os.times()
             t0 = time.perf_counter()
             out = engine.run_campaign(campaign, table, workers=2, stream=quiet)
             wall = time.perf_counter() - t0
+            c1 = os.times()
         # the cluster's start and stop are once per campaign, not per run: timed apart
         t0 = time.perf_counter()
         engine._Cluster(2, None).close()  # the cluster's start and stop alone
@@ -73,9 +75,11 @@ def overhead_engine(n: int, tmp: Path) -> float:
         table.close()
     assert out.recorded == n, out
     per_run = (wall - fixed) * 2 / n
+    cpu = sum(getattr(c1, k) - getattr(c0, k) for k in ("user", "system", "children_user", "children_system"))
     print(
         f"engine: {n} no-op runs on 2 workers in {wall:.2f} s, of which cluster start/stop {fixed:.2f} s: "
-        f"{1000 * per_run:.1f} ms per run per worker slot (scheduling, journal, table, progress)"
+        f"{1000 * per_run:.1f} ms per run per worker slot (scheduling, journal, table, progress); "
+        f"CPU of the command, scheduler and workers {1000 * cpu / n:.1f} ms per run (start/stop included)"
     )
     return per_run
 
@@ -93,12 +97,20 @@ def overhead_guard(repeats: int = 20) -> float:
         return sorted(ts)[len(ts) // 2]
 
     bare, guarded = best(cmd), best([*guard, *cmd])
-    print(f"guard: a command {1000 * bare:.1f} ms bare, {1000 * guarded:.1f} ms under the guard (median)")
+    c0 = os.times()
+    for _ in range(repeats):
+        subprocess.run([*guard, sys.executable, "-c", "import sys; sys.exit(0)"], check=True)
+    c1 = os.times()
+    cpu = ((c1.children_user - c0.children_user) + (c1.children_system - c0.children_system)) / repeats
+    print(
+        f"guard: a command {1000 * bare:.1f} ms bare, {1000 * guarded:.1f} ms under the guard (median); "
+        f"CPU of guard and command {1000 * cpu:.1f} ms"
+    )
     return max(guarded - bare, 0.0)
 
 
 def overhead_table(tmp: Path, n: int = 5000) -> tuple[float, float]:
-    from heli_sitl.harness.campaign.table import ResultTable, make_row
+    from heli_sitl.harness.campaign.table import FLUSH_INTERVAL_S, FLUSH_SHARE, ResultTable, make_row
 
     t = ResultTable(tmp / "table", parquet=True)
     labels = {"mission": "hover", "seed": 1, "turbulence_sigma_m_s": 0.25, "sensors": "default"}
@@ -116,11 +128,13 @@ def overhead_table(tmp: Path, n: int = 5000) -> tuple[float, float]:
     t.flush()
     rewrite = time.perf_counter() - t0
     t.close()
+    rewrite_share = rewrite / max(FLUSH_INTERVAL_S, FLUSH_SHARE * rewrite)
     print(
         f"table of {n + k} rows: {1000 * add:.2f} ms per row added, {1000 * rewrite:.0f} ms per Parquet "
-        "rewrite (at most one per 2 s)"
+        f"rewrite, at most {100 * rewrite_share:.1f} % of the command's time (one per "
+        f"max({FLUSH_INTERVAL_S:g} s, {FLUSH_SHARE:g} x its cost))"
     )
-    return add, rewrite
+    return add, rewrite_share
 
 
 def throughput(runs: int, mission: str, workers: int, tmp: Path) -> tuple[float, float, tuple, tuple]:
@@ -167,10 +181,10 @@ def main() -> None:
         tmp = Path(d)
         engine = overhead_engine(args.noop_runs, tmp)
         guard = overhead_guard()
-        add, rewrite = overhead_table(tmp)
+        add, rewrite_share = overhead_table(tmp)
         # per run: the engine's share, the guard once per command (a flight is one), the row added, and
-        # (an upper bound: one rewrite per run, where it is at most one per 2 s) the table's rewrite
-        total = engine + guard + add + rewrite
+        # the table's rewrites: a bounded share of the command's time, i.e. of each run's wall time
+        total = engine + guard + add + rewrite_share * MISSION_S
         verdict = "met" if total <= BUDGET * MISSION_S else "NOT met"
         print(
             f"overhead per run: {1000 * total:.0f} ms = {100 * total / MISSION_S:.2f} % of a {MISSION_S:g} s "

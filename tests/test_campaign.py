@@ -207,11 +207,11 @@ def test_local_campaign_interrupted_resumed_table_report_replay(tmp_path):
         if r["status"] in ("pass", "fail"):
             ratio = r["m_touchdown_speed_ms"] / LIMITS["limits"]["touchdown_speed_ms"]
             assert r["m_limit_ratio_max"] == pytest.approx(ratio)
-    # one worker per core: each worker's runs kept to their own CPU
+    # one worker per core: each worker's runs kept to their own CPU, the two workers on two CPUs
     if len(os.sched_getaffinity(0)) >= 2:
-        assert all(len(c) == 1 for c in by_worker.values()) and len(set().union(*by_worker.values())) == len(
-            by_worker
-        )
+        assert all(len(c) == 1 for c in by_worker.values()), by_worker
+        resumed = {r["worker"]: r["cpus"] for r in rows[len(first) :]}
+        assert len(set(resumed.values())) == len(resumed), resumed
 
     # the report: tables, every image loads, the worst runs with their replay commands
     page = out / "report" / "index.html"
@@ -330,3 +330,19 @@ def test_diagnose_scoring():
     wind = {"name": "wind", "wind_n_m_s": 3.0, "wind_e_m_s": 4.0}
     s = runner.diagnose_score([wind], {}, answer(("wind", {"wind_n_m_s": 3.0, "wind_e_m_s": 3.0})))
     assert s["metrics"]["main_error_pct"] == pytest.approx(20.0)  # |(0, -1)| / |(3, 4)|
+
+
+def test_diagnose_run_flies_a_concealed_effect_and_scores_the_diagnosis(tmp_path):
+    (tmp_path / "d.toml").write_text(
+        'kind = "diagnose"\n[missions.short]\nduration_s = 16.0\nturbulence_m_s = 0.1\n'
+        "[effects.delay]\nactuator_delay = { delta_lat_s = 0.06, delta_lon_s = 0.06 }\n"
+        '[axes]\nmissions = ["short"]\nseeds = [7]\neffects = ["delay"]\n'
+    )
+    (run,) = S.load(tmp_path / "d.toml").runs
+    r = runner.execute(run.payload)
+    named = r["facts"]["named"].split(",") if r["facts"]["named"] else []
+    # pass exactly when the diagnosis named the concealed effect first
+    assert r["status"] == ("pass" if named[:1] == ["actuator_delay"] else "fail"), r
+    assert r["facts"]["expected"] == "actuator_delay" and r["metrics"]["named_count"] == len(named)
+    if r["status"] == "pass":
+        assert abs(r["metrics"]["main_error_pct"]) < 100.0

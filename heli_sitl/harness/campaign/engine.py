@@ -34,6 +34,7 @@ from heli_sitl.harness.campaign.table import JOURNAL, ResultTable, make_row
 INTERRUPTED = 130
 PIPE_INTERVAL_S = 30.0
 TTY_INTERVAL_S = 0.5
+POLL_S = 0.05  # how often the loop looks for finished runs when none is ready
 MANIFEST = "campaign.json"
 
 
@@ -221,7 +222,7 @@ def run_campaign(
     progress_interval: float | None = None,
 ) -> Outcome:
     """Run every run of ``campaign`` not yet in ``table``; rows are recorded as runs finish."""
-    from distributed import wait
+    from distributed import as_completed
     from distributed.client import FutureCancelledError
 
     stream = stream or sys.stderr
@@ -247,17 +248,14 @@ def run_campaign(
                 runner.execute, r.payload, key=f"heli-run-{r.run_id}-{token}", pure=False
             )
             futures[f] = r
-        pending = set(futures)
+        ready = as_completed(list(futures), with_results=False)
         prog.running = 0
         prog.show(force=True)
         last_count = 0.0
-        while pending:
-            try:
-                done, pending = wait(
-                    pending, timeout=prog.interval if prog.tty else 1.0, return_when="FIRST_COMPLETED"
-                )
-            except TimeoutError:
-                done = set()
+        while futures:
+            done = ready.next_batch(block=False)
+            if not done:
+                time.sleep(POLL_S)
             for f in done:
                 r = futures.pop(f)
                 try:
@@ -282,9 +280,10 @@ def run_campaign(
                     if on_row is not None:
                         on_row(row)
             now = time.monotonic()
-            if now - last_count >= (prog.interval or 1.0) or not pending:
+            if now - last_count >= (prog.interval or 1.0) or not futures:
                 n = cluster.executing()
-                prog.running = min(len(pending), n) if n is not None else min(len(pending), _threads(cluster))
+                left = len(futures)
+                prog.running = min(left, n) if n is not None else min(left, _threads(cluster))
                 last_count = now
             prog.show()
     except KeyboardInterrupt:

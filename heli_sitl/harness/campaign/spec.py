@@ -475,7 +475,6 @@ def _expand(data: dict[str, Any], path: Path, text: str) -> Campaign:
         groups.append((gname, {**common, **g}, gw))
     runs: list[Run] = []
     seen: set[str] = set()
-    varied: set[str] = set()
     for gname, axes, gw in groups:
         _known(gw, axes, {*AXES, *(["name"] if gw is not W / "axes" else [])})
         for k in axes:
@@ -483,12 +482,10 @@ def _expand(data: dict[str, Any], path: Path, text: str) -> Campaign:
                 raise (gw / k).error(
                     f"is not an axis of the {kind} kind (its axes: {', '.join(sorted(KIND_AXES[kind]))})"
                 )
-        for r in ctx.expand(gname, axes, gw, varied):
+        for r in ctx.expand(gname, axes, gw):
             if r.run_id not in seen:
                 seen.add(r.run_id)
                 runs.append(r)
-    if len(groups) > 1:
-        varied.add("group")
     if "sample" in data:
         sw = W / "sample"
         s = _table(sw, data["sample"])
@@ -511,7 +508,7 @@ def _expand(data: dict[str, Any], path: Path, text: str) -> Campaign:
         description=description,
         timeout_s=timeout_s,
         runs=runs,
-        axes_varied=[k for k in order if k in varied],
+        axes_varied=[k for k in order if len({repr(r.labels.get(k)) for r in runs}) > 1],
         spec_digest=_digest(text),
         text=text,
         mission_paths=ctx.mission_paths,
@@ -526,19 +523,6 @@ def _fly_takes_vehicle() -> bool:
     sub = next(a for a in parser._actions if a.dest == "command")
     fly = sub.choices["fly"]  # type: ignore[attr-defined]
     return any("--vehicle" in a.option_strings for a in fly._actions)
-
-
-# the axis -> table column, and which axis varied when it has several values
-_AXIS_COLUMN = {
-    "missions": "mission",
-    "seeds": "seed",
-    "wind_speed_m_s": "wind_speed_m_s",
-    "wind_from_deg": "wind_from_deg",
-    "turbulence_sigma_m_s": "turbulence_sigma_m_s",
-    "sensors": "sensors",
-    "vehicles": "vehicle",
-    "effects": "effects",
-}
 
 
 @dataclass
@@ -673,7 +657,7 @@ class _Context:
         return {"name": stem, "files": files, "scenario": scen, "digest": _digest(*files.values())}
 
     # one product ------------------------------------------------------------------------------
-    def expand(self, group: str, axes: dict[str, Any], gw: _Where, varied: set[str]) -> list[Run]:
+    def expand(self, group: str, axes: dict[str, Any], gw: _Where) -> list[Run]:
         if "missions" not in axes:
             raise gw.error("needs a 'missions' axis")
         values: dict[str, list[Any]] = {"missions": self.missions(gw / "missions", axes["missions"])}
@@ -697,11 +681,6 @@ class _Context:
             values["effects"] = [
                 c for n in names for c in (self.effects_defs.get(n) or [EffectCase(NO_EFFECTS, ())])
             ]
-        for k, vs in values.items():
-            if len(vs) > 1:
-                varied.add(_AXIS_COLUMN[k])
-        if values.get("effects") and any(not math.isnan(c.magnitude) for c in values["effects"]):
-            varied.add("magnitude")
         keys = list(values)
         runs = []
         for combo in itertools.product(*(values[k] for k in keys)):

@@ -5,8 +5,9 @@ Two files in the campaign directory hold the same rows:
 - ``results.jsonl``, the journal: one JSON line appended (and flushed to disk) per finished run.
   It survives a kill at any moment (a torn last line is ignored) and is what ``--resume`` reads.
 - ``results.parquet`` (``results.csv`` where pyarrow is absent), the table: rewritten from the rows
-  as runs finish (at most every :data:`FLUSH_INTERVAL_S`, and at the end), always by an atomic
-  rename, so a reader never sees a half-written file.
+  as runs finish (at most every :data:`FLUSH_INTERVAL_S`, less often when a rewrite takes longer
+  than 1/:data:`FLUSH_SHARE` of that, and at the end), always by an atomic rename, so a reader never
+  sees a half-written file.
 
 A row is flat: the run's id and labels (its parameters), ``status``, ``passed``, ``reason``,
 ``failures`` (JSON list), the metrics as ``m_<name>``, then facts about the execution (wall time,
@@ -25,6 +26,8 @@ from pathlib import Path
 from typing import Any
 
 FLUSH_INTERVAL_S = 2.0
+# a large table is rewritten less often: the rewrites take at most 1 / FLUSH_SHARE of the time
+FLUSH_SHARE = 50.0
 JOURNAL = "results.jsonl"
 FIRST = [
     "run_id",
@@ -92,6 +95,7 @@ class ResultTable:
         self.parquet = have_pyarrow() if parquet is None else parquet
         self.rows: dict[str, dict[str, Any]] = {}
         self._last_flush = 0.0
+        self._flush_cost = 0.0
         self._dirty = False
         self.torn = 0  # journal lines that could not be read (a write cut short by a kill)
         jpath = self.dir / JOURNAL
@@ -130,7 +134,8 @@ class ResultTable:
     def flush(self, force: bool = True) -> None:
         """Rewrite the table file (atomically) if rows were added since the last write."""
         now = time.monotonic()
-        if not self._dirty or (not force and now - self._last_flush < FLUSH_INTERVAL_S):
+        wait = max(FLUSH_INTERVAL_S, FLUSH_SHARE * self._flush_cost)
+        if not self._dirty or (not force and now - self._last_flush < wait):
             return
         rows = list(self.rows.values())
         tmp = self.path.with_name(self.path.name + ".tmp")
@@ -139,7 +144,8 @@ class ResultTable:
         else:
             _write_csv(rows, tmp)
         os.replace(tmp, self.path)
-        self._last_flush = now
+        self._last_flush = time.monotonic()
+        self._flush_cost = self._last_flush - now
         self._dirty = False
 
     def close(self) -> None:

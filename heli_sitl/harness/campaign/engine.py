@@ -180,7 +180,10 @@ class _Cluster:
                     processes=True,
                     host="127.0.0.1",
                     scheduler_port=0,
-                    dashboard_address=None,
+                    dashboard_address=None,  # no dashboard; the HTTP servers (health, metrics) on any
+                    # loopback port, not 8787, which another cluster may hold
+                    scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
+                    worker_dashboard_address="127.0.0.1:0",
                     silence_logs=logging.CRITICAL,
                     env={runner.WORKERS_ENV: str(n)},
                 )
@@ -292,6 +295,8 @@ def run_campaign(
         if cluster is not None:
             try:
                 cluster.client.cancel(list(futures), force=True)
+                if not cluster.local:  # the local workers stop with their cluster; remote ones do not
+                    cluster.client.run(runner.stop_runs, [r.run_id for r in futures.values()])
             except Exception:
                 pass
     finally:

@@ -34,6 +34,7 @@ from typing import Any
 from heli_sitl.harness.campaign.guard import TIMEOUT_EXIT, TIMEOUT_LINE
 
 STATUSES = ("pass", "fail", "crash", "timeout", "error")
+GUARD_MODULE = "heli_sitl.harness.campaign.guard"
 WORKERS_ENV = "HELI_SITL_CAMPAIGN_WORKERS"  # set on a local cluster's workers: how many share the CPUs
 # one thread per run: the parallelism is the workers'
 THREAD_ENV = {
@@ -100,6 +101,24 @@ def worker_cpus() -> set[int] | None:
     if n_workers > len(cpus) or n_workers <= 0:
         return None
     return set(cpus[index % n_workers :: n_workers])
+
+
+def stop_runs(run_ids: list[str]) -> int:
+    """Stop the runs of ``run_ids`` this worker process is executing (SIGTERM to their guards, which
+    take their process groups with them); how many. Dask cannot stop a running task: an interrupted
+    campaign on an existing cluster calls this on every worker (``Client.run``)."""
+    import psutil
+
+    prefixes = tuple(f"heli-campaign-{r}-" for r in run_ids)
+    n = 0
+    for child in psutil.Process().children():
+        try:
+            if GUARD_MODULE in " ".join(child.cmdline()) and Path(child.cwd()).name.startswith(prefixes):
+                child.terminate()
+                n += 1
+        except (psutil.NoSuchProcess, psutil.AccessDenied):
+            pass
+    return n
 
 
 def _worker_name() -> str:
@@ -263,13 +282,20 @@ def _write_job(steps: _Steps, p: dict[str, Any]) -> None:
         (steps.workdir / "vehicle.toml").write_text(p["vehicle_toml"], encoding="utf-8")
 
 
-def _job(steps: _Steps, what: str) -> dict[str, Any] | str:
-    """Run a flight job; its JSON answer, or the reason it failed."""
+def _flight(steps: _Steps, p: dict[str, Any], what: str) -> tuple[dict[str, Any], dict[str, Any] | None]:
+    """Fly a run's recordings (a :mod:`jobs` command): (the job's answer, None), or (what it
+    flew, the run's result when the flight ended it: an error, or a crash of the helicopter)."""
+    _write_job(steps, p)
     cp = steps.run(["-m", "heli_sitl.harness.campaign.jobs", what, "job.json"])
     ans = _json_out(cp.stdout)
     if cp.returncode != 0 or ans is None:
-        return _last_error(cp.stderr) or f"{what} exited with status {cp.returncode}"
-    return ans
+        return {}, {
+            "status": "error",
+            "reason": _last_error(cp.stderr) or f"{what} exited with status {cp.returncode}",
+        }
+    if ans.get("lost"):
+        return ans, {"status": "crash", "reason": ans["lost"], "failures": [ans["lost"]]}
+    return ans, None
 
 
 def diagnose_score(
@@ -326,12 +352,9 @@ def diagnose_score(
 
 
 def _diagnose(p: dict[str, Any], steps: _Steps) -> dict[str, Any]:
-    _write_job(steps, p)
-    flown = _job(steps, "diagnose-flight")
-    if isinstance(flown, str):
-        return {"status": "error", "reason": flown}
-    if flown.get("lost"):
-        return {"status": "crash", "reason": flown["lost"], "failures": [flown["lost"]]}
+    _flown, ended = _flight(steps, p, "diagnose-flight")
+    if ended:
+        return ended
     args = ["-m", "heli_sitl", "diagnose", "flight.csv", "--json", "--quiet"]
     if p.get("model_toml"):
         args += ["--vehicle", "model.toml"]
@@ -394,12 +417,9 @@ def identify_score(ident: dict[str, Any], truth: dict[str, Any], tolerance_pct: 
 
 
 def _identify(p: dict[str, Any], steps: _Steps) -> dict[str, Any]:
-    _write_job(steps, p)
-    flown = _job(steps, "identify-flights")
-    if isinstance(flown, str):
-        return {"status": "error", "reason": flown}
-    if flown.get("lost"):
-        return {"status": "crash", "reason": flown["lost"], "failures": [flown["lost"]]}
+    flown, ended = _flight(steps, p, "identify-flights")
+    if ended:
+        return ended
     veh = ["--vehicle", "vehicle.toml"] if p.get("vehicle_toml") else []
     cp = steps.run(["-m", "heli_sitl", "identify", "--sweep", *flown["recordings"], *veh, "--json"])
     ident = _json_out(cp.stdout)

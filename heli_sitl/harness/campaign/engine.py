@@ -241,6 +241,7 @@ def run_campaign(
         prog.end()
         return out
     previous = signal.signal(signal.SIGTERM, _raise_interrupt)
+    previous_int = signal.getsignal(signal.SIGINT)
     cluster = None
     futures: dict[Any, Run] = {}
     try:
@@ -308,7 +309,7 @@ def run_campaign(
                 pass
         table.flush()
         if out.interrupted:
-            signal.signal(signal.SIGINT, signal.default_int_handler)
+            signal.signal(signal.SIGINT, previous_int)
     prog.running = 0
     if not out.interrupted:
         prog.end()

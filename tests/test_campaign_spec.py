@@ -48,7 +48,8 @@ def test_product_of_the_axes_with_stable_distinct_ids(tmp_path):
     assert [r.payload for r in other.runs] == [r.payload for r in c.runs]
     labels = {(r.labels["mission"], r.labels["seed"], r.labels["turbulence_sigma_m_s"]) for r in c.runs}
     assert labels == {(m, s, t) for m in ("hover", "box") for s in (1, 2, 3) for t in (0.0, 0.5)}
-    assert c.axes_varied == ["mission", "seed", "turbulence_sigma_m_s"]
+    # the columns whose values differ between runs (the missions' own winds differ too)
+    assert c.axes_varied == ["mission", "seed", "wind_speed_m_s", "wind_from_deg", "turbulence_sigma_m_s"]
 
 
 def test_fly_run_scenario_is_the_missions_with_the_axes_replaced(tmp_path):

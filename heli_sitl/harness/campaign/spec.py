@@ -422,6 +422,15 @@ def _expand(data: dict[str, Any], path: Path, text: str) -> Campaign:
         vehicle_doc = tomllib.loads(vehicle_text)
     except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
         raise (W / "vehicle").error(f"cannot be read ({exc})") from None
+    if "vehicle" in data:
+        from heli_sitl.model.params import VehicleError, vehicle_from_dict
+
+        try:
+            vehicle_from_dict(vehicle_doc, f"{W.path}: vehicle {vehicle_path}")
+        except VehicleError as exc:
+            raise SpecError(str(exc)) from None
+    if not isinstance(data.get("baseline", False), bool):
+        raise (W / "baseline").error(f"must be true or false, got {data['baseline']!r}")
     base_values = {
         k: float(v["value"]) for k, v in vehicle_doc.get("parameters", {}).items() if isinstance(v, dict)
     }

@@ -12,7 +12,9 @@ commands, in three parts, each measured here:
 - the guard: the time one command takes under the guard minus the same command without it;
 - the table at 5000 rows: one row added (journal and fsync), one rewrite of the Parquet table.
 
-Their sum is compared with 5 % of a 20 s mission's wall time (1 s).
+Their sum is compared with 5 % of a 20 s mission's wall time (1 s), as CPU time (what the engine
+takes from the runs' CPUs, whatever else the machine is doing) and as wall time (which on a busy
+machine mostly measures the wait for a CPU).
 
 Throughput (wants a quiet machine: ``uptime`` load below 0.5): the same campaign of ``--runs`` real
 flights (``heli-sitl fly`` of the mission, other seeds each) on 1 worker and on 2, runs per minute of
@@ -45,8 +47,9 @@ def _noop_execute(payload: dict) -> dict:
     }  # fmt: skip
 
 
-def overhead_engine(n: int, tmp: Path) -> float:
-    """Seconds of engine time per run, from a campaign of ``n`` no-op runs on 2 workers."""
+def overhead_engine(n: int, tmp: Path) -> tuple[float, float]:
+    """(wall s per run per worker slot, CPU s per run) of the engine, from a campaign of ``n`` no-op
+    runs on 2 workers (the CPU: the command with its in-process scheduler, and the workers)."""
     from heli_sitl.harness.campaign import engine, runner
     from heli_sitl.harness.campaign import spec as S
 
@@ -81,10 +84,11 @@ def overhead_engine(n: int, tmp: Path) -> float:
         f"{1000 * per_run:.1f} ms per run per worker slot (scheduling, journal, table, progress); "
         f"CPU of the command, scheduler and workers {1000 * cpu / n:.1f} ms per run (start/stop included)"
     )
-    return per_run
+    return per_run, cpu / n
 
 
-def overhead_guard(repeats: int = 20) -> float:
+def overhead_guard(repeats: int = 20) -> tuple[float, float]:
+    """(wall s, CPU s) the guard adds to one command."""
     cmd = [sys.executable, "-c", "pass"]
     guard = [sys.executable, "-m", "heli_sitl.harness.campaign.guard", "60", str(os.getpid()), "-", "--"]
 
@@ -97,16 +101,20 @@ def overhead_guard(repeats: int = 20) -> float:
         return sorted(ts)[len(ts) // 2]
 
     bare, guarded = best(cmd), best([*guard, *cmd])
-    c0 = os.times()
-    for _ in range(repeats):
-        subprocess.run([*guard, sys.executable, "-c", "import sys; sys.exit(0)"], check=True)
-    c1 = os.times()
-    cpu = ((c1.children_user - c0.children_user) + (c1.children_system - c0.children_system)) / repeats
+
+    def cpu_of(c: list[str]) -> float:
+        c0 = os.times()
+        for _ in range(repeats):
+            subprocess.run(c, check=True)
+        c1 = os.times()
+        return ((c1.children_user - c0.children_user) + (c1.children_system - c0.children_system)) / repeats
+
+    cpu_bare, cpu_guarded = cpu_of(cmd), cpu_of([*guard, *cmd])
     print(
-        f"guard: a command {1000 * bare:.1f} ms bare, {1000 * guarded:.1f} ms under the guard (median); "
-        f"CPU of guard and command {1000 * cpu:.1f} ms"
+        f"guard: a command {1000 * bare:.1f} ms bare, {1000 * guarded:.1f} ms under the guard (median wall); "
+        f"CPU {1000 * cpu_bare:.1f} ms bare, {1000 * cpu_guarded:.1f} ms under the guard"
     )
-    return max(guarded - bare, 0.0)
+    return max(guarded - bare, 0.0), max(cpu_guarded - cpu_bare, 0.0)
 
 
 def overhead_table(tmp: Path, n: int = 5000) -> tuple[float, float]:
@@ -179,17 +187,21 @@ def main() -> None:
     args = ap.parse_args()
     with tempfile.TemporaryDirectory(prefix="bench-campaign-") as d:
         tmp = Path(d)
-        engine = overhead_engine(args.noop_runs, tmp)
-        guard = overhead_guard()
+        engine, engine_cpu = overhead_engine(args.noop_runs, tmp)
+        guard, guard_cpu = overhead_guard()
         add, rewrite_share = overhead_table(tmp)
         # per run: the engine's share, the guard once per command (a flight is one), the row added, and
         # the table's rewrites: a bounded share of the command's time, i.e. of each run's wall time
-        total = engine + guard + add + rewrite_share * MISSION_S
-        verdict = "met" if total <= BUDGET * MISSION_S else "NOT met"
-        print(
-            f"overhead per run: {1000 * total:.0f} ms = {100 * total / MISSION_S:.2f} % of a {MISSION_S:g} s "
-            f"mission's wall time (target <= {100 * BUDGET:g} %: {verdict})"
-        )
+        load = os.getloadavg()[0]
+        for what, total in (
+            ("CPU", engine_cpu + guard_cpu + add + rewrite_share * MISSION_S),
+            (f"wall at load {load:.1f}", engine + guard + add + rewrite_share * MISSION_S),
+        ):
+            verdict = "met" if total <= BUDGET * MISSION_S else "NOT met"
+            print(
+                f"overhead per run ({what}): {1000 * total:.0f} ms = {100 * total / MISSION_S:.2f} % of a "
+                f"{MISSION_S:g} s mission's wall time (target <= {100 * BUDGET:g} %: {verdict})"
+            )
         if args.skip_throughput:
             return
         print(f"load average before the throughput runs: {os.getloadavg()}")

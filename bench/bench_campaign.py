@@ -124,7 +124,7 @@ def overhead_table(tmp: Path, n: int = 5000) -> tuple[float, float]:
     labels = {"mission": "hover", "seed": 1, "turbulence_sigma_m_s": 0.25, "sensors": "default"}
     for i in range(n):
         res = {"run_id": f"r{i:06d}", "status": "pass", "metrics": {f"x{j}_m": j * 0.1 for j in range(30)}}
-        t.rows[res["run_id"]] = make_row("fly", {**labels, "seed": i}, res)
+        t._keep(make_row("fly", {**labels, "seed": i}, res))  # as loaded from a journal
     t0 = time.perf_counter()
     k = 200
     for i in range(k):

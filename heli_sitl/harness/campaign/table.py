@@ -75,11 +75,8 @@ def make_row(kind: str, labels: dict[str, Any], result: dict[str, Any]) -> dict[
     return row
 
 
-def _columns(rows: list[dict[str, Any]]) -> list[str]:
-    seen: dict[str, None] = {}
-    for r in rows:
-        for k in r:
-            seen.setdefault(k, None)
+def _order(seen: Any) -> list[str]:
+    """The table's column order: run id and parameters, outcome, metrics, facts."""
     metrics = sorted(k for k in seen if k.startswith("m_"))
     facts = [k for k in FACTS_FIRST if k in seen]
     rest = sorted(k for k in seen if k not in FIRST and k not in metrics and k not in facts)
@@ -94,6 +91,7 @@ class ResultTable:
         self.dir.mkdir(parents=True, exist_ok=True)
         self.parquet = have_pyarrow() if parquet is None else parquet
         self.rows: dict[str, dict[str, Any]] = {}
+        self._cols: dict[str, list[Any]] = {}  # the same rows by column, for the table's rewrites
         self._last_flush = 0.0
         self._flush_cost = 0.0
         self._dirty = False
@@ -106,7 +104,8 @@ class ResultTable:
                 except json.JSONDecodeError:
                     self.torn += 1
                     continue
-                self.rows.setdefault(row["run_id"], row)
+                if row["run_id"] not in self.rows:
+                    self._keep(row)
         self._journal = open(jpath, "a", encoding="utf-8")
 
     @property
@@ -126,10 +125,22 @@ class ResultTable:
         self._journal.write(json.dumps(row, allow_nan=True) + "\n")
         self._journal.flush()
         os.fsync(self._journal.fileno())
-        self.rows[row["run_id"]] = row
+        self._keep(row)
         self._dirty = True
         self.flush(force=False)
         return True
+
+    def _keep(self, row: dict[str, Any]) -> None:
+        n = len(self.rows)
+        self.rows[row["run_id"]] = row
+        for k, v in row.items():
+            col = self._cols.get(k)
+            if col is None:
+                col = self._cols[k] = [None] * n
+            col.append(v)
+        for col in self._cols.values():
+            if len(col) == n:
+                col.append(None)
 
     def flush(self, force: bool = True) -> None:
         """Rewrite the table file (atomically) if rows were added since the last write."""
@@ -137,12 +148,11 @@ class ResultTable:
         wait = max(FLUSH_INTERVAL_S, FLUSH_SHARE * self._flush_cost)
         if not self._dirty or (not force and now - self._last_flush < wait):
             return
-        rows = list(self.rows.values())
         tmp = self.path.with_name(self.path.name + ".tmp")
         if self.parquet:
-            _write_parquet(rows, tmp)
+            _write_parquet(self._cols, tmp)
         else:
-            _write_csv(rows, tmp)
+            _write_csv(self._cols, tmp)
         os.replace(tmp, self.path)
         self._last_flush = time.monotonic()
         self._flush_cost = self._last_flush - now
@@ -154,35 +164,33 @@ class ResultTable:
 
 
 def _arrow_column(values: list[Any]):
+    """A column typed by pyarrow's own inference (bool, int64, float64 for numbers with a float among
+    them, string); a column of mixed kinds as strings (JSON for what is not one)."""
     import pyarrow as pa
 
-    present = [v for v in values if v is not None]
-    if present and all(isinstance(v, bool) for v in present):
-        return pa.array(values, type=pa.bool_())
-    if present and all(isinstance(v, int) and not isinstance(v, bool) for v in present):
-        return pa.array(values, type=pa.int64())
-    if present and all(isinstance(v, int | float) and not isinstance(v, bool) for v in present):
-        return pa.array([None if v is None else float(v) for v in values], type=pa.float64())
-    return pa.array([None if v is None else (v if isinstance(v, str) else json.dumps(v)) for v in values],
-                    type=pa.string())  # fmt: skip
+    try:
+        return pa.array(values)
+    except (pa.ArrowInvalid, pa.ArrowTypeError, TypeError, OverflowError):
+        return pa.array(
+            [None if v is None else (v if isinstance(v, str) else json.dumps(v)) for v in values],
+            type=pa.string(),
+        )
 
 
-def _write_parquet(rows: list[dict[str, Any]], path: Path) -> None:
+def _write_parquet(cols: dict[str, list[Any]], path: Path) -> None:
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    cols = _columns(rows)
-    table = pa.table({c: _arrow_column([r.get(c) for r in rows]) for c in cols})
-    pq.write_table(table, path)
+    pq.write_table(pa.table({c: _arrow_column(cols[c]) for c in _order(cols)}), path)
 
 
-def _write_csv(rows: list[dict[str, Any]], path: Path) -> None:
-    cols = _columns(rows)
+def _write_csv(cols: dict[str, list[Any]], path: Path) -> None:
+    names = _order(cols)
     with open(path, "w", newline="", encoding="utf-8") as fh:
         w = csv.writer(fh)
-        w.writerow(cols)
-        for r in rows:
-            w.writerow(["" if r.get(c) is None else _cell(r.get(c)) for c in cols])
+        w.writerow(names)
+        for row in zip(*(cols[c] for c in names), strict=True):
+            w.writerow(["" if v is None else _cell(v) for v in row])
 
 
 def _cell(v: Any) -> Any:

@@ -17,6 +17,10 @@ from typing import Any
 
 from heli_sitl.cli import CliError
 
+# the compiled parts (heli_sitl.warmup.PARTS) the runs of each kind use: built once before the runs
+# on a cold cache, rather than by every run's processes at once
+KIND_PARTS = {"fly": ("sitl", "autopilot"), "diagnose": ("model", "diagnosis"), "identify": ("model",)}
+
 
 def add_parser(sub: Any, name: str) -> None:
     p = sub.add_parser(
@@ -55,6 +59,10 @@ def cmd_campaign(args: Any) -> int:
         for r in campaign.runs:
             print(json.dumps({"run_id": r.run_id, **r.labels}, default=str))
         return 0
+    if not args.scheduler:  # an existing cluster's workers have their own caches
+        from heli_sitl import warmup
+
+        warmup.ensure(KIND_PARTS[campaign.kind], warmup.PROG)
     if args.run:
         return _replay(campaign, out, args.run)
     return _campaign(campaign, out, args)

@@ -10,6 +10,7 @@ the SITL's message builder (``heli_sitl.sim.messages``), not here. Byte-identica
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Sequence
 from typing import Any
 
@@ -227,35 +228,44 @@ def hil_actuator_controls_unpack(
 
 
 # --- the same codecs for Python callers ----------------------------------------------------------------
-def _out(sender: Any, buf: np.ndarray, n: int) -> bytes:
-    sender.seq = (sender.seq + 1) & 0xFF
-    return buf[:n].tobytes()
+class _Scratch(threading.local):
+    """Per-thread buffers of the Python callers (no allocation per message)."""
+
+    def __init__(self) -> None:
+        self.buf = np.empty(96, dtype=np.uint8)
+        self.f32 = np.empty(1, dtype=np.float32)
+        self.values = np.empty(16)
+
+
+_scratch = _Scratch()
 
 
 def pack_hil_sensor(
     sender: Any, time_usec: int, values: Sequence[float], fields: int, sensor_id: int = 0
 ) -> bytes:
     """HIL_SENSOR: ``values`` = xacc .. temperature (13 floats, the message's field order)."""
-    buf = np.empty(80, dtype=np.uint8)
-    v = np.asarray(values, dtype=np.float64)
+    sc = _scratch
+    v = sc.values[:13]
+    v[:] = values
     n = hil_sensor_pack(
-        buf, 0, time_usec, v, fields, sensor_id, sender.seq, sender.srcSystem, sender.srcComponent,
-        np.empty(1, dtype=np.float32),
-    )  # fmt: skip
-    return _out(sender, buf, n)
+        sc.buf, 0, time_usec, v, fields, sensor_id, sender.seq, sender.srcSystem, sender.srcComponent, sc.f32
+    )
+    sender.seq = (sender.seq + 1) & 0xFF
+    return sc.buf[:n].tobytes()
 
 
 def pack_hil_actuator_controls(
     sender: Any, time_usec: int, controls: Sequence[float], mode: int, flags: int = 0
 ) -> bytes:
     """HIL_ACTUATOR_CONTROLS with 16 controls."""
-    buf = np.empty(96, dtype=np.uint8)
-    c = np.asarray(controls, dtype=np.float64)
+    sc = _scratch
+    c = sc.values
+    c[:] = controls
     n = hil_actuator_controls_pack(
-        buf, 0, time_usec, c, mode, flags, sender.seq, sender.srcSystem, sender.srcComponent,
-        np.empty(1, dtype=np.float32),
-    )  # fmt: skip
-    return _out(sender, buf, n)
+        sc.buf, 0, time_usec, c, mode, flags, sender.seq, sender.srcSystem, sender.srcComponent, sc.f32
+    )
+    sender.seq = (sender.seq + 1) & 0xFF
+    return sc.buf[:n].tobytes()
 
 
 def _load() -> None:

@@ -37,14 +37,16 @@ MISSIONS = ROOT / "missions"
 
 
 def loop_speed() -> None:
-    from heli_sitl.commands.fly_commands import fly
+    from autopilot.mission import read_plan
+    from heli_sitl.harness.fly import fly
 
-    print("1. loop speed (hover mission in turbulence, --speed max, GCS link, flight log and truth on)")
+    print("1. loop speed (hover mission in turbulence, --speed max, GCS link and truth recording on)")
+    items, _ = read_plan(MISSIONS / "hover.plan")
     for pin, tcp in ((False, False), (True, False), (False, True), (True, True)):
         with tempfile.TemporaryDirectory() as tmp:
-            plan = MISSIONS / "hover.plan"
             t0 = time.perf_counter()
-            res = fly(plan, MISSIONS / "hover.scenario.toml", None, "max", Path(tmp), 200.0, pin=pin, tcp=tcp)
+            scenario = MISSIONS / "hover.scenario.toml"
+            res = fly(items, scenario, None, "max", Path(tmp), 200.0, pin=pin, tcp=tcp)
             wall = time.perf_counter() - t0
             summary = res.sitl
             cpu_s, cpu_a = summary.get("cpu_us_per_step"), summary.get("autopilot_cpu_us_per_frame")
@@ -67,7 +69,7 @@ SITL_ARGS = ("--speed", "max", "--no-zenoh")
 def _pair(duration: float, pin: bool, tcp: bool = False) -> tuple[float, dict, float | None]:
     """SITL (--duration) and autopilot (no GCS), the vehicle idle on the ground: (rtf, summary, AP us);
     linked over TCP loopback with ``tcp``, else over a Unix-domain socket."""
-    from heli_sitl.commands.fly_commands import shared_cpu
+    from heli_sitl.harness.fly import shared_cpu
     from heli_sitl.harness.launch import start_pair
 
     cpu = shared_cpu() if pin else None

@@ -1,6 +1,6 @@
 """The navigation filter against ground truth: flights of the real model, sensors synthesized with seeded
-noise from the true trajectory (GPS delayed by 150 ms), scored on the truth the filter never sees; and
-how the flight metrics score an estimate against truth (local frame, the truth's instant)."""
+noise from the true trajectory (GPS delayed by 150 ms), scored on the truth the filter never sees (how
+``heli-sitl fly`` scores an estimate against truth: tests/test_fly_metrics.py)."""
 
 from __future__ import annotations
 
@@ -133,45 +133,3 @@ def test_a_turn_separates_the_accelerometer_bias_from_the_tilt(flight, helion):
     late = flight.t[m] > 30.0
     assert np.degrees(np.sqrt(np.mean(np.sum(ea[late, :2] ** 2, axis=1)))) < 0.15
     np.testing.assert_allclose(est.accel_bias, bias, atol=0.015)
-
-
-def _log(n: int = 500) -> np.ndarray:
-    """Flight-log rows (autopilot.flightlog.COLUMNS), 50 Hz at 16 ms past each 20 ms, armed at row 50."""
-    from autopilot.flightlog import COLUMNS
-
-    d = np.zeros((n, len(COLUMNS)))
-    d[:, 0] = 0.016 + 0.02 * np.arange(n)
-    d[50:, COLUMNS.index("armed")] = 1
-    return d
-
-
-def test_position_is_scored_in_the_local_frame_and_the_gps_offset_separately():
-    """An estimate that follows the true displacement exactly while the whole frame sits 3 m off the
-    geodetic truth (the GPS offset of the origin fix): 0 in the local frame, 3 m against geodetic truth."""
-    from autopilot.flightlog import INDEX
-    from autopilot.metrics import estimator_metrics
-
-    d = _log()
-
-    def true_n(t):  # at rest until it armed (1 s), then flying
-        return np.where(t > 2.0, 5.0 * np.sin(t - 2.0), 0.0)
-
-    t_truth = np.floor(d[:, 0] / 0.02 + 1e-6) * 0.02
-    d[:, INDEX["est_n"]] = true_n(d[:, 0]) + 1.0  # home 1 m from the origin after the fixes before arming
-    d[:, INDEX["tru_n"]] = true_n(t_truth) - 2.0  # geodetic truth about the origin point
-    m = estimator_metrics(d)
-    assert m["est_position_rms_m"] == pytest.approx(0.0, abs=1e-3)
-    assert m["est_position_abs_rms_m"] == pytest.approx(3.0, abs=1e-3)
-
-
-def test_estimate_and_truth_are_compared_at_the_instant_of_the_truth():
-    """Each row holds the truth of the last whole 20 ms (16 ms old here): a 30 deg/s roll, estimated
-    exactly, scores 0 and not 30 deg/s x 16 ms = 0.48 deg."""
-    from autopilot.flightlog import INDEX
-    from autopilot.metrics import estimator_metrics
-
-    d = _log()
-    rate = np.radians(30.0)
-    d[:, INDEX["est_phi"]] = rate * d[:, 0]
-    d[:, INDEX["tru_phi"]] = rate * np.floor(d[:, 0] / 0.02 + 1e-6) * 0.02
-    assert estimator_metrics(d)["est_roll_pitch_rms_deg"] == pytest.approx(0.0, abs=1e-6)

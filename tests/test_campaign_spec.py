@@ -201,14 +201,9 @@ def test_bad_campaign_file_is_one_clear_error(tmp_path, text, message):
     assert message in str(exc.value), str(exc.value)
 
 
-def test_fly_vehicle_variants_need_fly_to_take_a_vehicle(tmp_path):
+def test_fly_vehicle_variants_give_fly_a_vehicle_file(tmp_path):
     text = FLY + 'vehicles = ["v"]\n[vehicles.v]\nparameters = { m = 10.5 }\n'
-    path = write(tmp_path, text)
-    if not S._fly_takes_vehicle():
-        with pytest.raises(S.SpecError, match="heli-sitl fly --vehicle"):
-            S.load(path)
-        return
-    run = S.load(path).runs[0]  # this version's fly flies a vehicle file: the variant's is written
+    run = S.load(write(tmp_path, text)).runs[0]  # fly flies the variant's file (heli-sitl fly --vehicle)
     assert tomllib.loads(run.payload["vehicle_toml"])["parameters"]["m"]["value"] == 10.5
 
 

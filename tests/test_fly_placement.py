@@ -10,7 +10,7 @@ import sys
 
 import pytest
 
-from heli_sitl.commands.fly_commands import pin_by_load
+from heli_sitl.harness.fly import pin_by_load
 from heli_sitl.harness.launch import start_sitl
 
 

@@ -1,10 +1,10 @@
 """Every mission in missions/ flown through the two real processes (heli-sitl sim, heli-autopilot) at
---speed max by ``heli-sitl fly``: expectations (bands, events, limits) and the committed baseline."""
+--speed max by ``heli-sitl fly``, scored from the SITL's truth and the ground station's telemetry:
+expectations (bands, events, limits) and the committed baseline."""
 
 from __future__ import annotations
 
 import json
-import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -13,6 +13,8 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 MISSIONS = sorted((ROOT / "missions").glob("*.plan"))
+TAKEOFF_LAND = ROOT / "missions" / "takeoff_land.plan"
+_FLOWN: dict[str, dict] = {}  # the first flight of each mission, shared by the tests that use it
 
 
 def _fly(plan: Path, *extra: str) -> subprocess.CompletedProcess:
@@ -35,15 +37,14 @@ def test_every_mission_has_scenario_expectations_and_baseline():
 def test_mission_meets_expectations_and_baseline(plan):
     r = _fly(plan)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-2000:]
-    m = json.loads(r.stdout)
+    m = _FLOWN[plan.name] = json.loads(r.stdout)
     assert m["failures"] == []
     names = [e["name"] for e in m["events"]]
-    # the PX4 sequence: arm, rotor run-up, lift-off only after run-up, landing detected, disarm
-    for a, b in (("armed", "rotor_ready"), ("rotor_ready", "takeoff"), ("takeoff", "touchdown")):
+    # the PX4 sequence, as the ground station and the truth see it: arm, lift-off, touchdown, disarm
+    for a, b in (("armed", "takeoff"), ("takeoff", "touchdown")):
         assert names.index(a) < names.index(b)
     assert names[-1] == "disarmed"
-    t = {e["name"]: e["t"] for e in m["events"]}
-    assert t["takeoff"] - t["armed"] >= 8.0  # COM_SPOOLUP_TIME 8.5 s covers the 8 s governor run-up
+    assert m["liftoff_delay_s"] >= 8.0  # the skids leave the ground only after the 8 s rotor run-up
     # lockstep: every sensor frame answered and time advanced once per answer. The SITL re-sends a
     # frame whose answer has not come within 0.2 s of wall time (a busy machine can delay one); the
     # autopilot answers the copy again and that second answer is stale, so time still advances once.
@@ -60,10 +61,12 @@ def test_same_seed_same_flight():
     The SITL free-wheels until the first answer arrives; a start slowed by a busy machine lets it
     free-wheel a frame and the flight starts from another frame. Flights that started at the same
     frame (the SITL reports it) must be identical."""
-    plan = ROOT / "missions" / "takeoff_land.plan"
     flights: dict[int, dict] = {}
-    for _ in range(4):
-        m = json.loads(_fly(plan, "--no-baseline").stdout)
+    first = _FLOWN.get(TAKEOFF_LAND.name)  # the flight of the mission's own test, when it ran
+    if first is not None:
+        flights[first["sitl"]["freewheel_steps"]] = first
+    for _ in range(4 - len(flights)):
+        m = json.loads(_fly(TAKEOFF_LAND, "--no-baseline").stdout)
         fw = m["sitl"]["freewheel_steps"]
         if fw in flights:
             a, b = flights[fw], m
@@ -74,21 +77,6 @@ def test_same_seed_same_flight():
     for k in ("flight_time_s", "touchdown_speed_ms", "est_attitude_rms_deg", "est_position_rms_m"):
         assert a[k] == b[k], k
     assert a["events"] == b["events"]
-
-
-def test_a_worse_flight_than_the_baseline_fails(tmp_path):
-    """The regression gate: a baseline better than the autopilot can fly makes ``fly`` exit 1."""
-    src = ROOT / "missions" / "takeoff_land.plan"
-    for suffix in (".plan", ".scenario.toml", ".expect.toml"):
-        shutil.copy(src.with_name("takeoff_land" + suffix), tmp_path / ("takeoff_land" + suffix))
-    base = json.loads((ROOT / "missions" / "baselines" / "takeoff_land.json").read_text())
-    base["metrics"]["touchdown_speed_ms"] = 0.01
-    (tmp_path / "baselines").mkdir()
-    (tmp_path / "baselines" / "takeoff_land.json").write_text(json.dumps(base))
-    r = _fly(tmp_path / "takeoff_land.plan")
-    assert r.returncode == 1
-    m = json.loads(r.stdout)
-    assert any("touchdown_speed_ms" in f and "worse than baseline" in f for f in m["failures"])
 
 
 def test_bad_plan_is_refused_with_one_line(tmp_path):
@@ -107,8 +95,10 @@ def test_timeout_fails_saying_why():
     assert "flight failed: timeout" in r.stderr and "Traceback" not in r.stderr
 
 
-def test_mission_ending_in_the_air_is_landed_by_fly(tmp_path):
-    """No landing item: the mission ends in Hold, and fly lands it (NAV_LAND) as a GCS operator would."""
+def test_mission_ending_in_the_air_is_landed_by_fly_and_a_worse_flight_fails(tmp_path):
+    """No landing item: the mission ends in Hold, and fly lands it (NAV_LAND) as a GCS operator would.
+    Its baseline is better than the autopilot can fly (a touchdown at 0.01 m/s): the regression gate
+    makes ``fly`` exit 1 and names the metric."""
     sys.path.insert(0, str(ROOT / "missions"))
     import generate
 
@@ -117,8 +107,13 @@ def test_mission_ending_in_the_air_is_landed_by_fly(tmp_path):
     M.write_plan(
         tmp_path / "up.plan", generate.items([generate.takeoff(3.0), generate.wp(5, 0, 3)]), generate.HOME
     )
+    (tmp_path / "baselines").mkdir()
+    (tmp_path / "baselines" / "up.json").write_text(json.dumps({"metrics": {"touchdown_speed_ms": 0.01}}))
     r = _fly(tmp_path / "up.plan")
-    assert r.returncode == 0, r.stderr
-    names = [e["name"] for e in json.loads(r.stdout)["events"]]
+    assert r.returncode == 1, r.stderr
+    m = json.loads(r.stdout)
+    names = [e["name"] for e in m["events"]]
     assert names.index("mission_done") < names.index("touchdown") < names.index("disarmed")
-    assert "LAND" in [e["detail"] for e in json.loads(r.stdout)["events"] if e["name"] == "mode"]
+    assert "AUTO.LAND" in [e["detail"] for e in m["events"] if e["name"] == "mode"]
+    gate = [f for f in m["failures"] if "touchdown_speed_ms" in f and "worse than baseline" in f]
+    assert gate, m["failures"]

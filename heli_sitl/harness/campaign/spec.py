@@ -461,10 +461,6 @@ def _expand(data: dict[str, Any], path: Path, text: str) -> Campaign:
         raise (W / bad).error("applies to the fly kind only")
     if kind != "identify" and "tolerance_pct" in data:
         raise (W / "tolerance_pct").error("applies to the identify kind only")
-    if kind == "fly" and (vehicles_defs or effects_defs or "vehicle" in data) and not _fly_takes_vehicle():
-        raise W.error(
-            "vehicle variants and effects need 'heli-sitl fly --vehicle', which this version does not have"
-        )
 
     ctx = _Context(
         W, kind, base_dir, data, vehicle_doc, vehicle_text, base_values, sensors_defs, vehicles_defs,
@@ -522,16 +518,6 @@ def _expand(data: dict[str, Any], path: Path, text: str) -> Campaign:
         text=text,
         mission_paths=ctx.mission_paths,
     )
-
-
-def _fly_takes_vehicle() -> bool:
-    """Whether this version's ``heli-sitl fly`` has a ``--vehicle`` option."""
-    from heli_sitl.cli import build_parser
-
-    parser = build_parser()
-    sub = next(a for a in parser._actions if a.dest == "command")
-    fly = sub.choices["fly"]  # type: ignore[attr-defined]
-    return any("--vehicle" in a.option_strings for a in fly._actions)
 
 
 @dataclass

@@ -7,8 +7,8 @@ An expectations file ``NAME.expect.toml`` sits beside ``NAME.plan``::
     touchdown_speed_ms = 0.5
     [[band]]                         # a quantity inside [low, high] for at least min_duration_s
     name = "dash"   quantity = "speed_h"   low = 13.5   high = 14.5   min_duration_s = 4.0
-    [[event]]                        # a named event that must happen (touchdown, item_reached, ...)
-    name = "touchdown"
+    [[event]]                        # an event that must happen (:data:`EVENTS`), optionally its detail
+    name = "mode"   detail = "AUTO.RTL"
     [baseline]                       # regression slack: new <= base * (1 + rel) + abs (abs_max for peaks)
     rel = 0.3   abs = 0.05   abs_max = 0.5
 
@@ -23,11 +23,12 @@ import math
 import tomllib
 from pathlib import Path
 
-import numpy as np
-
-from autopilot.metrics import speed_band_duration
+from heli_sitl.harness.metrics import speed_band_duration
+from heli_sitl.harness.record import Flight
 
 QUANTITIES = ("speed_h", "climb")
+# the events a flight record holds (heli_sitl.harness.record): the ground station's and the truth's
+EVENTS = ("armed", "disarmed", "mode", "landed_state", "item_reached", "mission_done", "takeoff", "touchdown")
 # metrics compared with the baseline: all "lower is better"
 REGRESSION_SUFFIXES = ("_m", "_ms", "_deg", "_pct")
 
@@ -45,6 +46,12 @@ def load(path: str | Path) -> dict:
     unknown = set(data) - {"max_time_s", "limits", "band", "event", "baseline", "description"}
     if unknown:
         raise ExpectationError(f"{p}: unknown keys {sorted(unknown)}")
+    for e in data.get("event", []):
+        if e.get("name") not in EVENTS:
+            raise ExpectationError(f"{p}: event {e.get('name')!r}: name must be one of {', '.join(EVENTS)}")
+        extra = sorted(set(e) - {"name", "detail"})
+        if extra:
+            raise ExpectationError(f"{p}: event {e.get('name')!r}: unknown keys {extra}")
     for b in data.get("band", []):
         if b.get("quantity") not in QUANTITIES:
             raise ExpectationError(f"{p}: band {b.get('name')!r}: quantity must be one of {QUANTITIES}")
@@ -54,7 +61,7 @@ def load(path: str | Path) -> dict:
     return data
 
 
-def check(expect: dict, metrics: dict, log: np.ndarray) -> list[str]:
+def check(expect: dict, metrics: dict, flight: Flight) -> list[str]:
     """Failures (empty: all expectations met)."""
     fails = []
     t_max = expect.get("max_time_s")
@@ -67,17 +74,19 @@ def check(expect: dict, metrics: dict, log: np.ndarray) -> list[str]:
         elif v > limit:
             fails.append(f"{name} = {v:.3f} > {limit}")
     for b in expect.get("band", []):
-        dur = speed_band_duration(log, b["low"], b["high"], vertical=b["quantity"] == "climb")
+        dur = speed_band_duration(flight, b["low"], b["high"], vertical=b["quantity"] == "climb")
         metrics.setdefault("bands", {})[b.get("name", b["quantity"])] = dur
         if dur < b["min_duration_s"]:
             fails.append(
                 f"band {b.get('name')!r}: {b['quantity']} in [{b['low']}, {b['high']}] for {dur:.2f} s "
                 f"< {b['min_duration_s']} s"
             )
-    names = {e["name"] for e in metrics.get("events", [])}
+    seen = {(e["name"], e["detail"]) for e in metrics.get("events", [])}
     for e in expect.get("event", []):
-        if e["name"] not in names:
-            fails.append(f"event {e['name']!r} did not happen")
+        want = e.get("detail")
+        if not any(n == e["name"] and (want is None or d == want) for n, d in seen):
+            what = f"{e['name']!r}" + (f" ({want})" if want is not None else "")
+            fails.append(f"event {what} did not happen")
     return fails
 
 

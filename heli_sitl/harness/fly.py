@@ -31,6 +31,10 @@ from heli_sitl.harness.gcs import GroundStation
 from heli_sitl.mavlink import mavlink
 
 WALL_TIMEOUT_S = 600.0
+# wall seconds the SITL (and the bundled autopilot) have to start, and to stop: a cold Python start
+# that loads the compiled kernels takes a few seconds on a quiet machine and can pass a minute on a
+# busy one, as can writing the truth recording at the end; a process that exits is reported at once
+START_TIMEOUT_S = 180.0
 TRUTH_RATE_HZ = 50.0  # rows a simulated second of the SITL's ground-truth recording
 TRUTH_FILE = "truth.csv"
 GCS_FILE = "gcs.tlog"
@@ -177,7 +181,7 @@ def _start(
         return launch.start_pair(
             sitl_args, ap_args, unix_path=sock_dir / "sitl.sock" if sock_dir is not None else None,
             sitl_console=log_dir / "sitl.out", autopilot_console=log_dir / "autopilot.out", cpu=cpu,
-            timeout=max(connect_timeout, launch.START_TIMEOUT_S),
+            timeout=max(connect_timeout, START_TIMEOUT_S),
         )  # fmt: skip
     port = autopilot.sim_port if autopilot.sim_port is not None else PX4_SIM_PORT + autopilot.instance
     holder: list[launch.Pair] = []
@@ -188,6 +192,7 @@ def _start(
 
     sitl = launch.start_sitl(
         *sitl_args, port=port, console=log_dir / "sitl.out", cpu=cpu, on_event=on_event,
+        timeout=START_TIMEOUT_S,
     )  # fmt: skip
     values = {
         "sim_host": "127.0.0.1", "sim_port": sitl.port, "gcs_host": "127.0.0.1", "gcs_port": gcs.port,
@@ -270,7 +275,7 @@ def fly(
         res.messages = gcs.messages
         if pair is not None:
             try:
-                res.sitl = pair.stop()
+                res.sitl = pair.stop(START_TIMEOUT_S)  # the SITL writes its recordings as it stops
             except Exception:  # a SITL that died gives no summary: the flight's result says why
                 pair.kill()
         gcs.close()

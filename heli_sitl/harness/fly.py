@@ -35,6 +35,9 @@ WALL_TIMEOUT_S = 600.0
 # that loads the compiled kernels takes a few seconds on a quiet machine and can pass a minute on a
 # busy one, as can writing the truth recording at the end; a process that exits is reported at once
 START_TIMEOUT_S = 180.0
+# wall seconds between two heartbeats (1 Hz of simulated time) before the autopilot counts as hung: a
+# busy machine can slow a flight below a tenth of real time for a while
+BEAT_TIMEOUT_S = 60.0
 TRUTH_RATE_HZ = 50.0  # rows a simulated second of the SITL's ground-truth recording
 TRUTH_FILE = "truth.csv"
 GCS_FILE = "gcs.tlog"
@@ -322,7 +325,7 @@ def _session(
     gcs.heartbeat()
     # arm when the pre-arm checks pass (the estimator converges in the first seconds)
     while True:
-        if not gcs.next_beat():
+        if not gcs.next_beat(BEAT_TIMEOUT_S):
             res.reason = dead() or "the autopilot stopped sending heartbeats"
             return
         r = gcs.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
@@ -341,7 +344,7 @@ def _session(
     land_sent = False
     flown = False
     while True:
-        if not gcs.next_beat():
+        if not gcs.next_beat(BEAT_TIMEOUT_S):
             res.reason = dead() or "the autopilot stopped sending heartbeats"
             return
         flown = flown or gcs.airborne

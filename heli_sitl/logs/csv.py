@@ -112,10 +112,14 @@ def read_csv(path: str | Path, min_duration_s: float = 0.0) -> Recording:
     segments = split_at_gaps(t)
     longest = max(t[b - 1] - t[a] for a, b in segments)
     if min_duration_s > 0 and (len(t) < 2 or longest < min_duration_s):
-        raise RecordingError(
-            f"{where}: too short to judge ({longest:.2f} s of contiguous data, "
-            f"at least {min_duration_s:.1f} s needed)"
+        gaps = len(segments) - 1
+        stretch = (
+            f"its longest stretch between {gaps} time gap{'s' if gaps > 1 else ''} is {longest:.2f} s"
+            if gaps
+            else f"{longest:.2f} s of data"
         )
+        need = f"at least {min_duration_s:.1f} s needed"
+        raise RecordingError(f"{where}: too short to judge ({stretch}, {need})")
     for name in ("phi", "theta"):
         worst = float(np.max(np.abs(col[name])))
         if worst > math.pi:

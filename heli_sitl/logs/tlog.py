@@ -77,7 +77,8 @@ def read_tlog(
       the same time (or the latest before), accelerometer from ``HIGHRES_IMU`` or ``HIL_SENSOR``
       when present (averaged within half a row period of the row).
 
-    Rows with irregular time stamps are interpolated onto the uniform grid of their median period.
+    Rows with irregular time stamps are interpolated onto the uniform grid of their median period
+    (its multiples from time zero).
 
     Time starts at the first message. Geodetic positions become NED about ``home`` (lat, lon
     [deg], alt [m] MSL of the ground), by default the log's ``GPS_GLOBAL_ORIGIN``, else the first
@@ -194,8 +195,11 @@ def read_tlog(
         h = float(np.median(np.diff(time_)))
         if h > 0 and np.max(np.abs(np.diff(time_) - h)) > 1e-3 * h:
             # irregular stamps (streams scheduled on the autopilot's frames, in whole ms): the rows
-            # are interpolated onto the uniform grid of their median period
-            grid = time_[0] + h * np.arange(math.floor((time_[-1] - time_[0]) / h + 1e-9) + 1)
+            # are interpolated onto the uniform grid of their median period, on the multiples of it
+            # from the log's time zero (so logs of one flight at one rate share their rows' times)
+            h = round(h, 6)
+            g0 = math.ceil(time_[0] / h - 1e-9) * h
+            grid = g0 + h * np.arange(math.floor((time_[-1] - g0) / h + 1e-9) + 1)
             X = np.column_stack([np.interp(grid, time_, c) for c in X.T])
             if acc is not None:
                 acc = np.column_stack([np.interp(grid, time_, c) for c in acc.T])

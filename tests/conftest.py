@@ -11,14 +11,15 @@ from heli_sitl.model.params import Vehicle, load_vehicle
 
 
 def pytest_sessionstart(session: pytest.Session) -> None:
-    """The kernels of the SITL, the autopilot and the model built once before the tests
-    (heli_sitl.warmup; nothing on a warm cache): on a cold one, every test that starts a SITL or
-    an autopilot would compile them in its own processes, several at once, within its timeouts."""
+    """Every compiled part (the SITL, the autopilot, the model, the diagnosis) built once before
+    the tests (heli_sitl.warmup; nothing on a warm cache): on a cold one, every test that starts a
+    SITL or an autopilot would compile them in its own processes, several at once, within its
+    timeouts, and a command's one-line answer would follow its compile announcement."""
     from heli_sitl import warmup
 
     capture = session.config.pluginmanager.getplugin("capturemanager")
     with capture.global_and_fixture_disabled():
-        warmup.ensure(("sitl", "autopilot", "model"), "tests")
+        warmup.ensure(tuple(warmup.PARTS), "tests")
 
 
 @pytest.fixture(scope="session")

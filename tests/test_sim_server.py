@@ -48,7 +48,12 @@ def _answer(client: SimClient, n: int, u=(0.0, 0.0, FLAT, 0.0), run=False, armed
     hs = client.last_sensor or client.frame()[1]
     for _ in range(n):
         client.send_controls(hs.time_usec if echo else 0, u, run, armed)
-        others, hs = client.frame()
+        others, nxt = client.frame()
+        while echo and nxt.time_usec <= hs.time_usec:
+            # a copy the SITL re-sent while this client was descheduled past the re-send wait: its
+            # frame was answered already (the answer to the copy is stale), the next one follows
+            others, nxt = client.frame()
+        hs = nxt
         frames.append((others, hs))
     return frames
 

@@ -28,6 +28,7 @@ EXAMPLES = DATA / "mavsdk_examples"
 PX4_HOME = DATA / "px4_home.scenario.toml"
 HOME = (47.397742, 8.545594, 488.0)  # PX4's default SITL home, as the scenario sets it
 PREARM = mavlink.MAV_SYS_STATUS_PREARM_CHECK
+SPOOLUP_S = 1.5  # COM_SPOOLUP_TIME for the scenario's 1 s governor run-up
 # the waypoints of MAVSDK's mission example (its make_mission_item calls), 10 m above home
 MISSION_WPS = (
     (47.398170327054473, 8.5456490218639658), (47.398241338125118, 8.5455360114574432),
@@ -44,7 +45,13 @@ def truth(request):
 
 
 def _start(truth: Truth) -> Run:
-    """``heli-sitl run --speed max`` at PX4's home; returns once the vehicle would arm."""
+    """``heli-sitl run --speed max`` at PX4's home; returns once the vehicle would arm.
+
+    The scenario's helicopter has an electric governor's quick soft start (its ``[rotor]
+    run_up_s``), and the ground station sets the autopilot's rotor run-up wait (PX4's
+    ``COM_SPOOLUP_TIME``) to match, as a user configures an airframe before flying: the takeoff
+    example lands 2 s of wall time after its takeoff, which a fuel helicopter's 8 s run-up never
+    leaves the ground in."""
     gcs = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     gcs.bind(("127.0.0.1", 0))  # one more telemetry endpoint, beside 14550 and 14540
     gcs.settimeout(0.5)
@@ -52,15 +59,16 @@ def _start(truth: Truth) -> Run:
     target = f"127.0.0.1:{gcs.getsockname()[1]}"
     run = Run(vid, truth.endpoint, "max", "--scenario", str(PX4_HOME), "--gcs-target", target)
     try:
-        mav = mavlink.MAVLink(None)
+        mav = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
         end = time.monotonic() + 60
         while time.monotonic() < end:
             try:
-                data, _ = gcs.recvfrom(65536)
+                data, peer = gcs.recvfrom(65536)
             except TimeoutError:
                 continue
             for m in mav.parse_buffer(data) or []:
                 if m.get_type() == "SYS_STATUS" and m.onboard_control_sensors_health & PREARM:
+                    _set_param(gcs, mav, peer, b"COM_SPOOLUP_TIME", SPOOLUP_S)
                     return run
         raise AssertionError("the vehicle never became ready to arm")
     except BaseException:
@@ -68,6 +76,24 @@ def _start(truth: Truth) -> Run:
         raise
     finally:
         gcs.close()
+
+
+def _set_param(sock: socket.socket, mav, peer, name: bytes, value: float) -> None:
+    """PARAM_SET with the protocol's retries until the vehicle's PARAM_VALUE echoes the value."""
+    end = time.monotonic() + 20
+    while time.monotonic() < end:
+        sock.sendto(mav.param_set_encode(1, 1, name, value, mavlink.MAV_PARAM_TYPE_REAL32).pack(mav), peer)
+        reply = time.monotonic() + 1.0
+        while time.monotonic() < reply:
+            try:
+                data, _ = sock.recvfrom(65536)
+            except TimeoutError:
+                continue
+            for m in mav.parse_buffer(data) or []:
+                if m.get_type() == "PARAM_VALUE" and m.param_id == name.decode():
+                    assert m.param_value == pytest.approx(value), m
+                    return
+    raise AssertionError(f"no PARAM_VALUE for {name.decode()}")
 
 
 def _example(name: str, *args: str, timeout: float) -> str:

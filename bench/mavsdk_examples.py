@@ -51,6 +51,7 @@ from heli_sitl.sim.zenoh_pub import zenoh_config
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO = ROOT / "tests" / "data" / "px4_home.scenario.toml"
+SPOOLUP_S = 1.5  # COM_SPOOLUP_TIME for the scenario's 1 s governor run-up
 HOME = (47.397742, 8.545594, 488.0)  # the scenario's home (PX4's default SITL home)
 AUTOPILOT = ("127.0.0.1", 18570)  # the autopilot's GCS-link port in heli-sitl run (instance 0)
 BANNER = "Ctrl-C stops both"
@@ -195,6 +196,17 @@ class Telemetry:
                 return None
         self.sock.sendto(self.mav.mission_ack_encode(1, 1, 0, mission_type).pack(self.mav), AUTOPILOT)
         return items
+
+    def set_param(self, name: bytes, value: float) -> bool:
+        """PARAM_SET with retries until the vehicle's PARAM_VALUE echoes it (as a ground station sets
+        an airframe up before flying)."""
+        for _ in range(10):
+            msg = self.mav.param_set_encode(1, 1, name, value, mavlink.MAV_PARAM_TYPE_REAL32)
+            self.sock.sendto(msg.pack(self.mav), AUTOPILOT)
+            m = self._wait(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == name.decode(), 1.0)
+            if m is not None:
+                return abs(m.param_value - value) < 1e-6
+        return False
 
     def close(self) -> None:
         self.stop = True
@@ -627,6 +639,9 @@ def run_case(case: Case, examples: Path, python: str, k: int) -> dict:
             if BANNER in line or time.monotonic() > end:
                 break
         threading.Thread(target=lambda: [None for _ in run.stdout], daemon=True).start()
+        # the scenario's 1 s governor run-up: the autopilot's rotor run-up wait set to match
+        if not tel.set_param(b"COM_SPOOLUP_TIME", SPOOLUP_S):
+            raise RuntimeError("the vehicle did not take COM_SPOOLUP_TIME")
         start = time.monotonic()
         env = dict(os.environ, PYTHONUNBUFFERED="1")
         ex = subprocess.Popen(

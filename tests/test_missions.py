@@ -9,6 +9,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -97,8 +98,8 @@ def test_timeout_fails_saying_why():
 
 def test_mission_ending_in_the_air_is_landed_by_fly_and_a_worse_flight_fails(tmp_path):
     """No landing item: the mission ends in Hold, and fly lands it (NAV_LAND) as a GCS operator would.
-    Its baseline is better than the autopilot can fly (a touchdown at 0.01 m/s): the regression gate
-    makes ``fly`` exit 1 and names the metric."""
+    Its baseline is better than the autopilot can fly (ten touchdowns at 0.01 m/s at most): the
+    regression gate makes ``fly`` exit 1 and names the metric."""
     sys.path.insert(0, str(ROOT / "missions"))
     import generate
 
@@ -107,13 +108,17 @@ def test_mission_ending_in_the_air_is_landed_by_fly_and_a_worse_flight_fails(tmp
     M.write_plan(
         tmp_path / "up.plan", generate.items([generate.takeoff(3.0), generate.wp(5, 0, 3)]), generate.HOME
     )
+    from heli_sitl.harness.baselines import Baseline, Distribution
+
     (tmp_path / "baselines").mkdir()
-    (tmp_path / "baselines" / "up.json").write_text(json.dumps({"metrics": {"touchdown_speed_ms": 0.01}}))
+    samples = np.linspace(0.005, 0.01, 10)  # ten flights touching down at 5-10 mm/s
+    gate = Distribution("touchdown_speed_ms", samples, 0.01)
+    Baseline("up", {"touchdown_speed_ms": gate}, list(range(1, 11))).save(tmp_path / "baselines" / "up.json")
     r = _fly(tmp_path / "up.plan")
     assert r.returncode == 1, r.stderr
     m = json.loads(r.stdout)
     names = [e["name"] for e in m["events"]]
     assert names.index("mission_done") < names.index("touchdown") < names.index("disarmed")
     assert "AUTO.LAND" in [e["detail"] for e in m["events"] if e["name"] == "mode"]
-    gate = [f for f in m["failures"] if "touchdown_speed_ms" in f and "worse than baseline" in f]
-    assert gate, m["failures"]
+    fails = [f for f in m["failures"] if "touchdown_speed_ms" in f and "above the baseline's band" in f]
+    assert fails, m["failures"]

@@ -5,7 +5,8 @@ The harness (:mod:`heli_sitl.harness.fly`) starts ``heli-sitl sim`` and the auto
 protocol and MAVLink to ground stations), acts as the ground station, stops both, and scores the
 flight from the SITL's truth and the ground station's telemetry (docs/harness.md). The scenario
 and expectations beside the plan (``NAME.scenario.toml``, ``NAME.expect.toml``) and its baseline
-(``baselines/NAME.json``) are used when present. Exit status: 0 flown and expectations met, 1
+(``baselines/NAME.json``: the mission's metrics over many seeds, :mod:`heli_sitl.harness.baselines`)
+are used when present. Exit status: 0 flown and expectations met, 1
 expectations or baseline not met, 2 the flight failed (the autopilot did not start, connect or
 answer, a refused mission or arming, a timeout, a crash) or bad input.
 """
@@ -35,8 +36,10 @@ def add_parser(sub, name: str) -> None:
     p.add_argument(
         "--max-time", type=float, metavar="S", help="simulated-time limit (default: expectations x1.5)"
     )
-    p.add_argument("--no-baseline", action="store_true", help="do not compare with the committed baseline")
-    p.add_argument("--write-baseline", metavar="WHY", help="store this flight's metrics as the new baseline")
+    p.add_argument(
+        "--no-baseline", action="store_true",
+        help="do not judge the flight against the mission's baseline (baselines/NAME.json beside the plan)",
+    )  # fmt: skip
     a = p.add_argument_group("autopilot")
     a.add_argument(
         "--autopilot", metavar="CMD",
@@ -114,6 +117,7 @@ def _check_vehicle(path: Path) -> None:
 def run(args) -> int:
     from autopilot.mission import MissionError, read_plan
     from heli_sitl.harness import expectations as X
+    from heli_sitl.harness.baselines import Baseline, BaselineError
     from heli_sitl.harness.fly import FlightError, fly
     from heli_sitl.harness.launch import LaunchError
 
@@ -138,9 +142,11 @@ def run(args) -> int:
     except MissionError as exc:
         raise CliError(str(exc)) from exc
     exp_path = beside(plan, ".expect.toml")
+    base_path = plan.parent / "baselines" / (plan.name.removesuffix(".plan") + ".json")
     try:
         expect = X.load(exp_path) if exp_path.is_file() else {}
-    except X.ExpectationError as exc:
+        baseline = Baseline.load(base_path) if base_path.is_file() and not args.no_baseline else None
+    except (X.ExpectationError, BaselineError) as exc:
         raise CliError(str(exc)) from None
     max_sim = args.max_time or expect.get("max_time_s", 400.0) * 1.5
     tmp = None
@@ -163,14 +169,8 @@ def run(args) -> int:
             _report(metrics, args.json, [])
             raise CliError(f"flight failed: {res.reason}")
         fails = X.check(expect, metrics, flight) if expect else []
-        base_path = plan.parent / "baselines" / (plan.name.removesuffix(".plan") + ".json")
-        if args.write_baseline:
-            X.write_baseline(metrics, base_path, args.write_baseline)
-        elif base_path.is_file() and not args.no_baseline:
-            b = expect.get("baseline", {})
-            fails += X.compare_baseline(
-                metrics, base_path, b.get("rel", 0.3), b.get("abs", 0.05), b.get("abs_max", 0.5)
-            )
+        if baseline is not None:
+            fails += baseline.check_flight(metrics)
         metrics["failures"] = fails
         _report(metrics, args.json, fails)
         return 1 if fails else 0

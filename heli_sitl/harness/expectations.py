@@ -9,16 +9,13 @@ An expectations file ``NAME.expect.toml`` sits beside ``NAME.plan``::
     name = "dash"   quantity = "speed_h"   low = 13.5   high = 14.5   min_duration_s = 4.0
     [[event]]                        # an event that must happen (:data:`EVENTS`), optionally its detail
     name = "mode"   detail = "AUTO.RTL"
-    [baseline]                       # regression slack: new <= base * (1 + rel) + abs (abs_max for peaks)
-    rel = 0.3   abs = 0.05   abs_max = 0.5
 
-Baselines (``missions/baselines/NAME.json``) hold the scalar metrics of an accepted flight; they move
-only when someone rewrites them with ``heli-sitl fly --write-baseline`` and commits the change.
+The limits are what the mission must do on any seed; the regression gate is the mission's baseline,
+its metrics over many seeds (``missions/baselines/NAME.json``, :mod:`heli_sitl.harness.baselines`).
 """
 
 from __future__ import annotations
 
-import json
 import math
 import tomllib
 from pathlib import Path
@@ -43,7 +40,12 @@ def load(path: str | Path) -> dict:
         data = tomllib.loads(p.read_text())
     except (OSError, tomllib.TOMLDecodeError) as exc:
         raise ExpectationError(f"{p}: {exc}") from exc
-    unknown = set(data) - {"max_time_s", "limits", "band", "event", "baseline", "description"}
+    if "baseline" in data:
+        raise ExpectationError(
+            f"{p}: [baseline] slack is gone: a mission's baseline is its distribution over seeds "
+            "(baselines/NAME.json, docs/harness.md)"
+        )
+    unknown = set(data) - {"max_time_s", "limits", "band", "event", "description"}
     if unknown:
         raise ExpectationError(f"{p}: unknown keys {sorted(unknown)}")
     for e in data.get("event", []):
@@ -88,50 +90,3 @@ def check(expect: dict, metrics: dict, flight: Flight) -> list[str]:
             what = f"{e['name']!r}" + (f" ({want})" if want is not None else "")
             fails.append(f"event {what} did not happen")
     return fails
-
-
-def scalar_metrics(metrics: dict) -> dict[str, float]:
-    """The regression metrics: finite scalars whose names end in a unit of error, and the flight time."""
-    out = {}
-    for k, v in metrics.items():
-        if (
-            isinstance(v, int | float)
-            and math.isfinite(v)
-            and (k.endswith(REGRESSION_SUFFIXES) or k == "flight_time_s")
-        ):
-            out[k] = float(v)
-    return out
-
-
-def compare_baseline(
-    metrics: dict, baseline_path: str | Path, rel: float = 0.3, abs_: float = 0.05, abs_max: float = 0.5
-) -> list[str]:
-    """Regressions against a committed baseline: a metric worse than base * (1 + rel) + abs.
-
-    Peak metrics (``*_max_*``, ``overshoot*``) get the larger slack ``abs_max``: one gust or one GPS
-    jump moves a peak more than an RMS, and a flight whose SITL free-wheeled a frame before lockstep
-    (its summary's freewheel_steps) sees other noise samples.
-    """
-    p = Path(baseline_path)
-    try:
-        base = json.loads(p.read_text())["metrics"]
-    except (OSError, KeyError, json.JSONDecodeError) as exc:
-        raise ExpectationError(f"{p}: not a baseline file ({exc})") from exc
-    now = scalar_metrics(metrics)
-    fails = []
-    for k, b in base.items():
-        if k not in now:
-            fails.append(f"{k}: in the baseline but not measured")
-            continue
-        peak = "_max_" in k or k.startswith("overshoot")
-        lim = b * (1.0 + rel) + (abs_max if peak else abs_)
-        if now[k] > lim:
-            fails.append(f"{k} = {now[k]:.4g} worse than baseline {b:.4g} (limit {lim:.4g})")
-    return fails
-
-
-def write_baseline(metrics: dict, path: str | Path, why: str) -> None:
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
-    Path(path).write_text(
-        json.dumps({"why": why, "metrics": scalar_metrics(metrics)}, indent=2, sort_keys=True) + "\n"
-    )

@@ -261,7 +261,7 @@ def test_framer_is_byte_identical_to_pymavlink(name):
     pymavlink parses them back to the fields."""
     from pymavlink.dialects.v20 import common as mavlink
 
-    from autopilot.mavframe import Framer
+    from heli_sitl.mavlink.framing import Framer
 
     cls = getattr(mavlink, f"MAVLink_{name}_message")
     framer = Framer(cls)
@@ -290,7 +290,7 @@ def test_framer_is_byte_identical_to_pymavlink(name):
 def test_framer_refuses_too_few_fields():
     from pymavlink.dialects.v20 import common as mavlink
 
-    from autopilot.mavframe import Framer
+    from heli_sitl.mavlink.framing import Framer
 
     with pytest.raises(TypeError):
         Framer(mavlink.MAVLink_attitude_message).pack(mavlink.MAVLink(None), 1, 0.0)

@@ -2,7 +2,7 @@
 
 Rates are in simulated time. A period of 0 means on request only (MAV_CMD_REQUEST_MESSAGE) until a
 MAV_CMD_SET_MESSAGE_INTERVAL gives it one. The streams sent several times a second are framed without
-pymavlink's message objects (``autopilot.mavframe``); the others are packed by pymavlink.
+pymavlink's message objects (``heli_sitl.mavlink.framing.Framer``); the others are packed by pymavlink.
 """
 
 from __future__ import annotations
@@ -12,10 +12,10 @@ from collections.abc import Callable
 from typing import TYPE_CHECKING
 
 from autopilot.estimator import P0, V0
-from autopilot.mavframe import Framer
 from autopilot.modes import Mode
 from autopilot.modes.mission import MissionStage
 from heli_sitl.mavlink import mavlink
+from heli_sitl.mavlink.framing import Framer
 
 if TYPE_CHECKING:
     from autopilot.gcs.link import GcsLink
@@ -143,10 +143,11 @@ def global_position(link: GcsLink) -> None:
     v = ap.est.vel
     lat, lon, alt = ap.geodetic()
     _, _, psi = ap.est.euler()
-    hdg = round(math.degrees(psi) % 360.0 * 100) % 36000
+    hdg = round(math.degrees(psi) % 360.0 * 100) % 36000 if math.isfinite(psi) else 65535  # unknown
+    # integer fields given as floats: the MAVLink layer rounds them and holds each to its range
     link.send_fields(
-        GLOBAL_POSITION_INT, _t_ms(link), round(lat * 1e7), round(lon * 1e7), round(alt * 1000),
-        round(ap.height() * 1000), round(v[0] * 100), round(v[1] * 100), round(v[2] * 100), hdg,
+        GLOBAL_POSITION_INT, _t_ms(link), lat * 1e7, lon * 1e7, alt * 1000.0, ap.height() * 1000.0,
+        v[0] * 100.0, v[1] * 100.0, v[2] * 100.0, hdg,
     )  # fmt: skip
 
 
@@ -173,10 +174,10 @@ def vfr_hud(link: GcsLink) -> None:
     # no airspeed sensor: airspeed 0; throttle: main-rotor thrust from the collective, 50 % = hover
     col0 = ap.ctl.col0
     thrust = (col0 - float(ap.controls[2])) / (col0 - ap.col_hover) if ap.armed else 0.0
-    throttle = round(50.0 * thrust)
+    throttle = max(0.0, min(100.0, 50.0 * thrust)) if math.isfinite(thrust) else 0.0
     alt = ap.geodetic()[2]
-    hdg = round(math.degrees(psi)) % 360
-    link.send_fields(VFR_HUD, 0.0, gs, hdg, max(0, min(100, throttle)), alt, -float(v[2]))
+    hdg = round(math.degrees(psi)) % 360 if math.isfinite(psi) else 0
+    link.send_fields(VFR_HUD, 0.0, gs, hdg, throttle, alt, -float(v[2]))
 
 
 def highres_imu(link: GcsLink) -> None:
@@ -216,7 +217,7 @@ def home(link: GcsLink) -> None:
         return
     link.send(
         link.mav.home_position_encode(
-            round(h[0] * 1e7), round(h[1] * 1e7), round(h[2] * 1000), *(float(x) for x in ap.home),
+            h[0] * 1e7, h[1] * 1e7, h[2] * 1000.0, *(float(x) for x in ap.home),
             [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0,
         )
     )  # fmt: skip

@@ -13,13 +13,18 @@ pymavlink's encoder on an unsigned link (tests/test_mavlink.py).
 The compiled writers put fields at byte offsets of a ``uint8`` array (floats through a ``float32``
 scratch array and its ``uint32`` view: rounded to nearest, as C's cast and ``struct.pack`` do);
 :func:`finish_frame` frames what they wrote. From Python, :func:`frame_v2` frames a payload given
-as bytes and :func:`pack` any message object of the dialect, both through :func:`finish_frame`.
+as bytes and :func:`pack` any message object of the dialect, both through :func:`finish_frame`;
+:class:`Framer` frames a message type from its field values. Every field packed from Python is held
+to its wire type's range by :class:`FieldGuard` (rounded, saturated, or refused with FieldError).
 A sender is anything with ``seq``, ``srcSystem`` and ``srcComponent`` (a :class:`Sender`, or a
 pymavlink ``MAVLink`` object); packing advances its ``seq``.
 """
 
 from __future__ import annotations
 
+import inspect
+import math
+import struct
 from typing import Any
 
 import numpy as np
@@ -148,8 +153,83 @@ def pack_frame(sender: Any, msg_id: int, crc_extra: int, payload: bytes) -> byte
     return buf
 
 
+# ------------------------------------------------------------------------------------------------------
+# the range guard of every field packed from Python
+# ------------------------------------------------------------------------------------------------------
+F32_MAX = 3.4028234663852886e38  # the largest finite float32
+_INT_RANGES = {
+    "int8_t": (-(2**7), 2**7 - 1), "uint8_t": (0, 2**8 - 1),
+    "int16_t": (-(2**15), 2**15 - 1), "uint16_t": (0, 2**16 - 1),
+    "int32_t": (-(2**31), 2**31 - 1), "uint32_t": (0, 2**32 - 1),
+    "int64_t": (-(2**63), 2**63 - 1), "uint64_t": (0, 2**64 - 1),
+}  # fmt: skip
+
+
+class FieldError(ValueError):
+    """A value no wire field of its type can carry (NaN or an infinity in an integer field): the
+    message is refused rather than sent wrong."""
+
+
+class FieldGuard:
+    """Each wire field of one message type held to its type's range, in one place for every packer.
+
+    Integer fields: a float is rounded (half to even, as ``round``), a value beyond the type's range
+    saturates at its end, NaN and infinities raise :class:`FieldError` (no integer stands for them).
+    ``float`` fields: a finite value beyond float32 saturates at +-3.4e38 (``struct`` refuses it);
+    NaN and infinities travel as they are. ``double`` and ``char`` fields pass as they are (``char``
+    arrays are cut to their length by the packing).
+    """
+
+    def __init__(self, cls: type[mavlink.MAVLink_message]) -> None:
+        self.name = cls.msgname
+        types = dict(zip(cls.fieldnames, cls.fieldtypes, strict=True))
+        ints, floats = [], []
+        k = 0
+        for name, count in zip(cls.ordered_fieldnames, cls.array_lengths, strict=True):
+            t = types[name]
+            slots = 1 if (count == 0 or t == "char") else count
+            for j in range(slots):
+                label = name if slots == 1 else f"{name}[{j}]"
+                if t in _INT_RANGES:
+                    ints.append((k + j, label, *_INT_RANGES[t]))
+                elif t == "float":
+                    floats.append(k + j)
+            k += slots
+        self._ints = tuple(ints)
+        self._floats = tuple(floats)
+
+    def apply(self, values: list) -> list:
+        """``values`` (the payload's slots in wire order, arrays flattened) guarded in place."""
+        for i, label, lo, hi in self._ints:
+            v = values[i]
+            if v.__class__ is not int:
+                if v != v or v in (math.inf, -math.inf):
+                    raise FieldError(f"{self.name}.{label} = {v}: not a number its integer field can carry")
+                v = round(v)
+            values[i] = lo if v < lo else hi if v > hi else v
+        for i in self._floats:
+            v = values[i]
+            if v > F32_MAX and v != math.inf:
+                values[i] = F32_MAX
+            elif v < -F32_MAX and v != -math.inf:
+                values[i] = -F32_MAX
+        return values
+
+
+_GUARDS: dict[int, FieldGuard] = {}
+
+
+def guard_of(cls: type[mavlink.MAVLink_message]) -> FieldGuard:
+    """The :class:`FieldGuard` of a message class (made once)."""
+    g = _GUARDS.get(cls.id)
+    if g is None:
+        g = _GUARDS[cls.id] = FieldGuard(cls)
+    return g
+
+
 def payload(msg: mavlink.MAVLink_message) -> bytes:
-    """The wire payload of a message object of the dialect (its fields in wire order, untrimmed)."""
+    """The wire payload of a message object of the dialect (its fields in wire order, untrimmed),
+    every field range-guarded (:class:`FieldGuard`; FieldError when one cannot be carried)."""
     cls = type(msg)
     types = dict(zip(cls.fieldnames, cls.fieldtypes, strict=True))
     values: list = []
@@ -162,10 +242,68 @@ def payload(msg: mavlink.MAVLink_message) -> bytes:
             values.extend(getattr(msg, name))
         else:
             values.append(getattr(msg, name))
-    return cls.unpacker.pack(*values)
+    return cls.unpacker.pack(*guard_of(cls).apply(values))
 
 
 def pack(sender: Any, msg: mavlink.MAVLink_message) -> bytes:
     """A message object of the dialect framed with ``sender``'s ids; advances ``sender.seq``."""
     cls = type(msg)  # (an instance's ``id`` may be a field: STATUSTEXT has one)
     return pack_frame(sender, cls.id, cls.crc_extra, payload(msg))
+
+
+def frame_message(sender: Any, msg: mavlink.MAVLink_message) -> bytes:
+    """:func:`pack` reading ``sender.seq`` without advancing it (as pymavlink's ``pack`` does)."""
+    cls = type(msg)
+    return frame_v2(sender.seq, sender.srcSystem, sender.srcComponent, cls.id, cls.crc_extra, payload(msg))
+
+
+class Framer:
+    """Packs messages of the pymavlink class ``cls`` from their field values (in the order of
+    pymavlink's ``<name>_encode``) without making message objects: the bytes
+    ``<name>_encode(...).pack(mav)`` gives on an unsigned link, every field range-guarded
+    (:class:`FieldGuard`). The sender's sequence number is read, not advanced, as ``pack`` does.
+    """
+
+    def __init__(self, cls: type[mavlink.MAVLink_message]) -> None:
+        self.cls = cls
+        self.msg_id: int = cls.id
+        self._crc_extra: int = cls.crc_extra
+        self._payload = struct.Struct(cls.unpacker.format)
+        self._guard = guard_of(cls)
+        names = list(cls.fieldnames)
+        # the extension fields' defaults, as the constructor supplies them when they are left out
+        params = list(inspect.signature(cls.__init__).parameters.values())[1:]
+        if [p.name for p in params] != names:
+            raise ValueError(f"{cls.__name__}: constructor parameters differ from the fields")
+        self._required = sum(p.default is inspect.Parameter.empty for p in params)
+        self._defaults = tuple(p.default for p in params[self._required :])
+        length = dict(zip(cls.ordered_fieldnames, cls.array_lengths, strict=True))
+        types = dict(zip(cls.fieldnames, cls.fieldtypes, strict=True))
+        self._order = tuple(names.index(n) for n in cls.ordered_fieldnames)
+        self._arrays = tuple(length[names[i]] > 0 and types[names[i]] != "char" for i in self._order)
+        # the fast case: wire order is the encode order and every field a scalar
+        self._direct = self._order == tuple(range(len(names))) and not any(self._arrays)
+
+    def pack(self, mav: Any, *fields: Any) -> bytes:
+        """The frame of one message with ``fields``; omitted trailing extension fields take their
+        defaults."""
+        n = len(fields)
+        if n < self._required:
+            raise TypeError(f"{self.cls.__name__}: {self._required} fields needed, {n} given")
+        if n < self._required + len(self._defaults):
+            fields = fields + self._defaults[n - self._required :]
+        if self._direct:
+            args = list(fields)
+        else:
+            args = []
+            for i, is_array in zip(self._order, self._arrays, strict=True):
+                if is_array:
+                    args.extend(fields[i])
+                else:
+                    args.append(fields[i])
+        payload = self._payload.pack(*self._guard.apply(args))
+        return frame_v2(mav.seq, mav.srcSystem, mav.srcComponent, self.msg_id, self._crc_extra, payload)
+
+    def message(self, *fields: Any) -> mavlink.MAVLink_message:
+        """The pymavlink message with ``fields``."""
+        return self.cls(*fields)

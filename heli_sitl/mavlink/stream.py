@@ -79,6 +79,23 @@ def scan(
     return count, i, bad
 
 
+def split(buf: bytes, frames: np.ndarray) -> tuple[list[bytes], int, int]:
+    """The whole checked frames of ``buf`` (:func:`scan` over all of it; ``frames``: its scratch
+    rows), where the rest begins (a frame cut short at the end waits there), and the bytes skipped."""
+    arr = np.frombuffer(buf, dtype=np.uint8)
+    n = len(buf)
+    out: list[bytes] = []
+    i = bad = 0
+    while True:
+        count, i, skipped = scan(arr, i, n, CRC_EXTRAS, frames)
+        bad += skipped
+        for k in range(count):
+            s = int(frames[k, 0])
+            out.append(buf[s : s + int(frames[k, 1])])
+        if count < frames.shape[0]:
+            return out, i, bad
+
+
 def decode_frame(mav: mavlink.MAVLink, frame: bytes) -> Any | None:
     """One checked frame decoded by pymavlink (``mav``: its parser state and signing set-up); None
     when pymavlink rejects it (e.g. a bad signature)."""
@@ -159,28 +176,20 @@ class StreamDecoder:
         """The messages completed by ``data``, in stream order."""
         buf = self._rest + data if self._rest else data
         n = len(buf)
-        arr = np.frombuffer(buf, dtype=np.uint8)
         out: list = []
         fast = self._fast
-        frames = self._frames
-        i = 0
-        while True:
-            count, i, bad = scan(arr, i, n, CRC_EXTRAS, frames)
-            self.bad += bad
-            for k in range(count):
-                s, length = int(frames[k, 0]), int(frames[k, 1])
-                frame = buf[s : s + length]
-                cls = fast.get(frame[7] | frame[8] << 8 | frame[9] << 16) if frame[0] == 0xFD else None
-                if cls is None or frame[2]:
-                    m = decode_frame(self.mav, frame)
-                    if m is None:
-                        self.bad += 1
-                    else:
-                        out.append(m)
+        frames, i, bad = split(buf, self._frames)
+        self.bad += bad
+        for frame in frames:
+            cls = fast.get(frame[7] | frame[8] << 8 | frame[9] << 16) if frame[0] == 0xFD else None
+            if cls is None or frame[2]:
+                m = decode_frame(self.mav, frame)
+                if m is None:
+                    self.bad += 1
                 else:
-                    out.append(_decode_fast(cls, frame))
-            if count < frames.shape[0]:
-                break
+                    out.append(m)
+            else:
+                out.append(_decode_fast(cls, frame))
         self._rest = buf[i:] if i < n else b""
         return out
 

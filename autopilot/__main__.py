@@ -174,7 +174,9 @@ def run(args: argparse.Namespace) -> int:
         if gcs is not None:
             print(
                 f"heli-autopilot: GCS link: {gcs.datagrams} datagrams, {gcs.received} messages handled, "
-                f"{gcs.bad} bad, {gcs.rejected} rejected (unsigned or wrongly signed)", flush=True,
+                f"{gcs.bad} bad, {gcs.rejected} rejected (unsigned, wrongly signed or replayed), "
+                f"{gcs.unsendable} unsendable, {gcs.evicted} stations evicted, "
+                f"{gcs.expired} stations expired", flush=True,
             )  # fmt: skip
             beats = ", ".join(f"{s}/{c} type {k}: {n}" for (s, c, k), n in sorted(gcs.heartbeats.items()))
             print(f"heli-autopilot: heartbeats received (sysid/compid MAV_TYPE: count): {beats or 'none'}")

@@ -7,6 +7,11 @@ MAV_TYPE_HELICOPTER, MAV_AUTOPILOT_PX4. Telemetry rates are in simulated time: t
 once per sensor frame with the simulated time; what it sends follows the flight at any simulation
 speed (the wall clock bounds only the optional heartbeat synchronisation wait, ``sync``).
 
+Who is served: the configured targets always; besides them, every address a message was accepted
+from (with signing on: a message signed with the key, in its stream's order), at most PEERS_MAX of
+them, each dropped PEER_EXPIRY_S wall seconds after the last message accepted from it. Garbage,
+unsigned or replayed frames make no address a peer, so they get nothing back.
+
 The data link counts as PX4's does (``mavlink_receiver``, ``handle_message_heartbeat``; commander's
 data-link check against ``COM_DL_LOSS_T``): a HEARTBEAT whose type is MAV_TYPE_GCS, from any system,
 keeps the GCS link alive; heartbeats of other types (a companion computer, a camera) do not.
@@ -20,11 +25,15 @@ import socket
 import time
 from collections import Counter
 
+import numpy as np
+
 from autopilot.core import Autopilot
 from autopilot.gcs import commands, logs, missions, params, setpoints, streams
-from autopilot.mavframe import Framer
 from autopilot.ulog import ULogBuffer
 from heli_sitl.mavlink import mavlink
+from heli_sitl.mavlink.framing import FieldError, Framer, frame_message
+from heli_sitl.mavlink.signing import Signing
+from heli_sitl.mavlink.stream import decode_frame, split
 
 SYSID, COMPID = 1, 1
 # a GCS link is lost after COM_DL_LOSS_T of simulated time AND this many wall seconds without a GCS
@@ -35,6 +44,12 @@ LINK_LOSS_WALL_S = 3.0
 # them), a requested parameter list streamed a value a frame (``params``)
 DATAGRAM_BUDGET = 16
 FAST_PERIOD = 0.05  # [s] streams faster than this keep their rate against the frame period
+# stations served beside the configured targets: the addresses messages were accepted from, at most
+# PEERS_MAX (the one heard from longest ago makes room), each until PEER_EXPIRY_S wall seconds of silence
+# (ground stations send a heartbeat a wall second)
+PEERS_MAX = 8
+PEER_EXPIRY_S = 10.0
+HEARTBEAT_KINDS_MAX = 64  # (system, component, type) heartbeat counters kept for the exit summary
 # what each received message type is handed to (HEARTBEAT and TIMESYNC are handled here)
 HANDLERS = {
     **commands.HANDLERS_BY_TYPE,
@@ -63,25 +78,24 @@ class GcsLink:
         # empty non-blocking recvfrom raises BlockingIOError (twice the cost)
         self._poller = select.poll()
         self._poller.register(self.sock, select.POLLIN)
-        self.targets: list[tuple[str, int]] = list(targets)
-        self.mav = mavlink.MAVLink(None, srcSystem=SYSID, srcComponent=COMPID)
-        self.mav.robust_parsing = True
-        self.key = signing_key
-        self.rejected = 0  # GCS messages ignored: unsigned or wrongly signed (with a key configured)
+        self.targets: tuple[tuple[str, int], ...] = tuple(targets)
+        # accepted senders beyond the targets -> wall time last heard (oldest first)
+        self.peers: dict[tuple[str, int], float] = {}
+        self._dests: tuple[tuple[str, int], ...] = self.targets  # where telemetry goes
+        self.mav = mavlink.MAVLink(None, srcSystem=SYSID, srcComponent=COMPID)  # ids, sequence, encoders
+        self._decoder = mavlink.MAVLink(None, srcSystem=SYSID, srcComponent=COMPID)
+        self._decoder.robust_parsing = True
+        self._frames = np.zeros((64, 2), dtype=np.int64)
+        self.signing = Signing(signing_key) if signing_key is not None else None
+        self.rejected = 0  # GCS frames ignored: unsigned, wrongly signed or replayed (with a key configured)
         self.datagrams = 0
-        self.bad = 0  # malformed bytes and bad CRCs, as the parser reports them
+        self.bad = 0  # bytes of garbage, bad CRCs and truncated frames, and frames the decoder refused
         self.received = 0
         self.deferred = 0  # polls that left datagrams waiting (the budget was used up)
+        self.unsendable = 0  # messages refused by the MAVLink layer's range guard (e.g. a NaN estimate)
+        self.evicted = 0  # peers dropped to make room for a new one
+        self.expired = 0  # peers dropped after PEER_EXPIRY_S of silence
         self.heartbeats: Counter[tuple[int, int, int]] = Counter()  # (sysid, compid, MAV_TYPE) seen
-        if signing_key is not None:
-            if len(signing_key) != 32:
-                raise ValueError("the MAVLink 2 signing key must be 32 bytes (64 hex digits)")
-            self.mav.signing.secret_key = signing_key
-            self.mav.signing.sign_outgoing = True
-            # MAVLink 2 signing timestamps: 10 us units since 2015-01-01 (a wall-clock reading, as the
-            # protocol asks, so a restarted autopilot never repeats one)
-            self.mav.signing.timestamp = int((time.time() - 1420070400) * 1e5)
-        self._parsers: dict[tuple[str, int], mavlink.MAVLink] = {}
         self.period = {name: per for name, (_, per, _) in streams.STREAMS.items()}
         self._send_stream = {name: fn for name, (_, _, fn) in streams.STREAMS.items()}
         self._due = dict.fromkeys(streams.STREAMS, 0.0)
@@ -104,29 +118,69 @@ class GcsLink:
     def port(self) -> int:
         return self.sock.getsockname()[1]
 
+    @property
+    def stations_max(self) -> int:
+        """The most stations served at once: the targets and PEERS_MAX peers."""
+        return len(self.targets) + PEERS_MAX
+
     # --- sending -----------------------------------------------------------------------------------
     def send(self, msg) -> None:
         """To every ground station; while a message is handled, to its sender only (the answer)."""
-        self._send_bytes(msg.pack(self.mav))
+        try:
+            buf = frame_message(self.mav, msg)
+        except FieldError:
+            self.unsendable += 1
+            return
+        self._send_bytes(buf)
 
     def send_fields(self, framer: Framer, *fields) -> None:
-        """:meth:`send` of a message given by its fields: framed directly (the same bytes as pymavlink's)
-        on an unsigned link, packed by pymavlink when signing."""
-        if self.mav.signing.sign_outgoing:
-            self.send(framer.message(*fields))
-        else:
-            self._send_bytes(framer.pack(self.mav, *fields))
+        """:meth:`send` of a message given by its fields (framed without a message object)."""
+        try:
+            buf = framer.pack(self.mav, *fields)
+        except FieldError:
+            self.unsendable += 1
+            return
+        self._send_bytes(buf)
 
     def _send_bytes(self, buf: bytes) -> None:
-        """One framed message out; the link's sequence number then counts on (packing only reads it,
-        and ground stations count the gaps as lost packets)."""
+        """One framed message out (signed when signing is on); the link's sequence number then counts
+        on (packing only reads it, and ground stations count the gaps as lost packets)."""
+        if self.signing is not None:
+            buf = self.signing.sign(buf)
         mav = self.mav
         mav.seq = (mav.seq + 1) % 256
-        for addr in (self.reply_to,) if self.reply_to is not None else self.targets:
+        for addr in (self.reply_to,) if self.reply_to is not None else self._dests:
             try:
                 self.sock.sendto(buf, addr)
             except OSError:
                 pass
+
+    # --- who is served -----------------------------------------------------------------------------
+    def _heard(self, addr: tuple[str, int]) -> None:
+        """A message was accepted from ``addr``: it is (again) the newest peer."""
+        if addr in self.targets:
+            return
+        peers = self.peers
+        if addr in peers:
+            del peers[addr]
+        else:
+            if len(peers) >= PEERS_MAX:
+                del peers[next(iter(peers))]
+                self.evicted += 1
+            self._dests = (*self.targets, *peers, addr)
+        peers[addr] = time.monotonic()
+
+    def _expire_peers(self) -> None:
+        """Drop the peers silent for PEER_EXPIRY_S wall seconds (the oldest come first)."""
+        peers = self.peers
+        limit = time.monotonic() - PEER_EXPIRY_S
+        dropped = False
+        while peers and peers[next(iter(peers))] < limit:
+            del peers[next(iter(peers))]
+            self.expired += 1
+            dropped = True
+        if dropped:
+            self._dests = (*self.targets, *peers)
 
     def statustext(self, severity: int, text: str) -> None:
         self.send(self.mav.statustext_encode(severity, text.encode()[:50], 0, 0))
@@ -159,45 +213,52 @@ class GcsLink:
             except OSError:
                 break
             self.datagrams += 1
-            if addr not in self.targets:
-                self.targets.append(addr)
-            parser = self._parsers.get(addr)
-            if parser is None:
-                parser = mavlink.MAVLink(None, srcSystem=SYSID, srcComponent=COMPID)
-                parser.robust_parsing = True
-                if self.key is not None:
-                    parser.signing.secret_key = self.key
-                    parser.signing.allow_unsigned_callback = lambda mav, msg_id: False
-                self._parsers[addr] = parser
-            try:
-                msgs = parser.parse_buffer(data) or []
-            except mavlink.MAVError:
-                msgs = []
-            for m in msgs:
-                kind = m.get_type()
-                if kind == "BAD_DATA":
-                    if self.key is not None and "signature" in str(getattr(m, "reason", "")):
-                        self.rejected += 1
-                    else:
-                        self.bad += 1
-                    continue
-                self.received += 1
-                if kind == "HEARTBEAT":
-                    self.heartbeats[(m.get_srcSystem(), m.get_srcComponent(), m.type)] += 1
-                    if m.type == mavlink.MAV_TYPE_GCS:  # the heartbeats PX4 counts for the data link
-                        beats += 1
-                        self._gcs_beat = (self.ap.t, time.monotonic())
-                        self.ap.gcs_link(lost=False)
-                    continue
-                self.reply_to = addr
-                try:
-                    self._handle(kind, m)
-                except Exception as exc:  # a bad GCS message must never stop the flight
-                    self.bad += 1
-                    self.statustext(3, f"bad message {kind}: {exc}"[:50])
-                finally:
-                    self.reply_to = None
+            beats += self._datagram(data, addr)
         return beats
+
+    def _datagram(self, data: bytes, addr: tuple[str, int]) -> int:
+        """The checked frames of one datagram (``mavlink.stream.scan``), each verified when signing is
+        on, decoded and handled; returns the number of GCS heartbeats among them."""
+        beats = 0
+        frames, end, skipped = split(data, self._frames)
+        self.bad += skipped + len(data) - end  # garbage, and a frame cut short at the datagram's end
+        heard = False
+        for frame in frames:
+            if self.signing is not None and self.signing.check(frame):
+                self.rejected += 1
+                continue
+            m = decode_frame(self._decoder, frame)
+            if m is None:
+                self.bad += 1
+                continue
+            if not heard:
+                heard = True
+                self._heard(addr)
+            beats += self._message(m, addr)
+        return beats
+
+    def _message(self, m, addr: tuple[str, int]) -> int:
+        """One accepted message; returns 1 for a GCS heartbeat."""
+        self.received += 1
+        kind = m.get_type()
+        if kind == "HEARTBEAT":
+            key = (m.get_srcSystem(), m.get_srcComponent(), m.type)
+            if key in self.heartbeats or len(self.heartbeats) < HEARTBEAT_KINDS_MAX:
+                self.heartbeats[key] += 1
+            if m.type == mavlink.MAV_TYPE_GCS:  # the heartbeats PX4 counts for the data link
+                self._gcs_beat = (self.ap.t, time.monotonic())
+                self.ap.gcs_link(lost=False)
+                return 1
+            return 0
+        self.reply_to = addr
+        try:
+            self._handle(kind, m)
+        except Exception as exc:  # a bad GCS message must never stop the flight
+            self.bad += 1
+            self.statustext(3, f"bad message {kind}: {exc}"[:50])
+        finally:
+            self.reply_to = None
+        return 0
 
     def _handle(self, kind: str, m) -> None:
         if kind == "TIMESYNC":
@@ -232,6 +293,8 @@ class GcsLink:
         commands then take effect at the same simulated time on every run.
         """
         self._receive()
+        if self.peers:
+            self._expire_peers()
         ap = self.ap
         t = ap.t
         beat = False

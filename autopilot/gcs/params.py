@@ -77,7 +77,7 @@ def stream(link: GcsLink) -> None:
 def request_list(link: GcsLink, m) -> None:
     if link.param_next is None:
         link.param_next, link.param_to = 0, {link.reply_to}
-    else:
+    elif len(link.param_then) < link.stations_max:  # (answers go to accepted stations only)
         link.param_then.add(link.reply_to)
 
 

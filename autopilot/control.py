@@ -301,13 +301,56 @@ def attitude_lqr(
     """
     from scipy.linalg import solve_continuous_are
 
-    xs = [S.PHI, S.THETA, S.P, S.Q, S.A_S, S.B_S]
-    Ar = A[np.ix_(xs, xs)]
-    Br = B[np.ix_(xs, [S.DELTA_LAT, S.DELTA_LON])]
+    Ar, Br = attitude_block(A, B)
     Q = np.diag([att_sd**-2] * 2 + [rate_sd**-2] * 2 + [0.0, 0.0])
     R = np.diag([cyc_sd**-2] * 2)
     P = solve_continuous_are(Ar, Br, Q, R)
     return np.linalg.solve(R, Br.T @ P)
+
+
+def attitude_block(A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The roll/pitch block of a linearization: states (phi, theta, p, q, a_s, b_s), inputs
+    (delta_lat, delta_lon)."""
+    xs = [S.PHI, S.THETA, S.P, S.Q, S.A_S, S.B_S]
+    return A[np.ix_(xs, xs)], B[np.ix_(xs, [S.DELTA_LAT, S.DELTA_LON])]
+
+
+def hover_attitude_block(vehicle: Vehicle) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`attitude_block` of the hover linearization."""
+    lin = linearize(trim(vehicle), vehicle.p)
+    return attitude_block(lin.A, lin.B)
+
+
+# the gains of the roll/pitch cascade, and the margins a set of them must keep on the hover model
+ATTITUDE_GAINS = frozenset(
+    {"MC_ROLL_P", "MC_PITCH_P", "MC_ROLLRATE_P", "MC_PITCHRATE_P", "HELI_FLAP_LAT_A", "HELI_FLAP_LAT_B",
+     "HELI_FLAP_LON_A", "HELI_FLAP_LON_B"}
+)  # fmt: skip
+ATTITUDE_DECAY_MIN = 0.5  # [1/s] every closed-loop pole's real part at most -0.5 (a 2 s time constant)
+ATTITUDE_DAMPING_MIN = 0.1  # every oscillatory pole's damping ratio at least 0.1
+
+
+def attitude_loop_unstable(Ar: np.ndarray, Br: np.ndarray, gains) -> str:
+    """Why the cascade's roll/pitch loop with ``gains`` (by parameter name) is not stable enough on
+    the hover model (Ar, Br of :func:`attitude_block`), "" when it is.
+
+    The cascade as :func:`step` closes it near hover (small angles, no saturation): delta_lat =
+    -MC_ROLLRATE_P (MC_ROLL_P phi + p) - HELI_FLAP_LAT_A a_s - HELI_FLAP_LAT_B b_s, delta_lon
+    likewise, i.e. u = -K x; the poles are the eigenvalues of Ar - Br K.
+    """
+    kp, kq = gains["MC_ROLLRATE_P"], gains["MC_PITCHRATE_P"]
+    K = np.array(
+        [[kp * gains["MC_ROLL_P"], 0.0, kp, 0.0, gains["HELI_FLAP_LAT_A"], gains["HELI_FLAP_LAT_B"]],
+         [0.0, kq * gains["MC_PITCH_P"], 0.0, kq, gains["HELI_FLAP_LON_A"], gains["HELI_FLAP_LON_B"]]]
+    )  # fmt: skip
+    poles = np.linalg.eigvals(Ar - Br @ K)
+    worst = poles[np.argmax(poles.real)]
+    if not worst.real <= -ATTITUDE_DECAY_MIN:
+        return f"pole {worst.real:.2f}{worst.imag:+.1f}j 1/s"
+    for z in poles:
+        if abs(z.imag) > 1e-9 and -z.real / abs(z) < ATTITUDE_DAMPING_MIN:
+            return f"damping {-z.real / abs(z):.2f} at {abs(z.imag):.1f} rad/s"
+    return ""
 
 
 def derive_gains(vehicle: Vehicle, bw: Bandwidths | None = None) -> dict[str, float]:

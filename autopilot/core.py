@@ -37,6 +37,12 @@ FENCE_CHECK_FRAMES = 25  # the geofence is checked every 25 frames (0.1 s at 250
 DIVERGENCE_CHECK_FRAMES = 5  # the estimate's divergence every 5 frames (20 ms; it builds up over seconds)
 GPOS_HYSTERESIS_S = 1.0  # [s] a valid global position stays valid through a shorter lapse
 GROUND_WAIT_S = 10.0  # armed with the rotor at speed and nothing to fly: disarm (PX4 COM_DISARM_PRFLT)
+# where a commanded or planned position may be (LAND excepted): height above home [m] within
+# TARGET_HEIGHT_MIN..TARGET_HEIGHT_MAX, horizontally within TARGET_DIST_MAX [m] of home (mission items)
+# or of the vehicle (DO_REPOSITION, DO_ORBIT); an uploaded geofence and GF_MAX_* bound them further
+TARGET_HEIGHT_MIN = 1.0
+TARGET_HEIGHT_MAX = 500.0
+TARGET_DIST_MAX = 2000.0
 
 Offboard = Setpoint  # the name the links used before the modes had their own modules
 
@@ -69,7 +75,12 @@ class Autopilot:
 
     def __init__(self, vehicle: Vehicle | None = None, est_config: EstimatorConfig | None = None) -> None:
         self.vehicle = vehicle or load_vehicle()
-        self.params = ParamTable(C.derive_gains(self.vehicle))
+        # the gains of the attitude cascade can be set only to values that keep it stable on the model
+        Ar, Br = C.hover_attitude_block(self.vehicle)
+        self.params = ParamTable(
+            C.derive_gains(self.vehicle), check=lambda v: C.attitude_loop_unstable(Ar, Br, v),
+            checked=C.ATTITUDE_GAINS,
+        )  # fmt: skip
         self.ctl = C.Controller(self.vehicle, self.params)
         cfg = est_config or EstimatorConfig(g=self.vehicle["g"])
         self.est = Estimator(cfg)
@@ -398,7 +409,7 @@ class Autopilot:
             return DENIED, "first item out of range"
         if refusal := self._no_position():
             return refusal
-        if (why := self._mission_outside_fence()) != "":
+        if (why := self.mission_infeasible(self.mission.items)[1] or self._mission_outside_fence()) != "":
             self.say(4, f"Mission denied: {why}")
             return DENIED, why
         self.mission.current = first
@@ -430,14 +441,46 @@ class Autopilot:
         return ACCEPTED, ""
 
     def _target_ok(self, ned: np.ndarray) -> str:
-        """Why a commanded position cannot be flown to ("" when it can)."""
-        if not np.all(np.isfinite(ned)) or float(self.home[2] - ned[2]) < 1.0:
+        """Why a commanded position cannot be flown to ("" when it can): TARGET_HEIGHT_MIN to
+        TARGET_HEIGHT_MAX above home, within TARGET_DIST_MAX of the vehicle, inside the geofence."""
+        home = self.home if self.home is not None else self.est.pos
+        height = float(home[2] - ned[2])
+        if not (np.all(np.isfinite(ned)) and TARGET_HEIGHT_MIN <= height <= TARGET_HEIGHT_MAX):
             return "position out of range"
-        if float(np.hypot(*(ned[:2] - self.est.pos[:2]))) > 2000.0:
+        if not float(np.hypot(*(ned[:2] - self.est.pos[:2]))) <= TARGET_DIST_MAX:
             return "position too far"
         if not self.fence_ok(ned):
             return "position outside the geofence"
         return ""
+
+    def mission_infeasible(self, items: list[M.Item]) -> tuple[int, str]:
+        """(MAV_MISSION_RESULT, why) of the first item that cannot be flown from home, (0, "") when
+        all can (as PX4's mission feasibility checks): every waypoint, loiter and takeoff height
+        TARGET_HEIGHT_MIN to TARGET_HEIGHT_MAX above home, every positioned item within
+        TARGET_DIST_MAX of home. Without a position yet nothing can be placed: (0, "") (the mission
+        start checks again)."""
+        if self.est.origin is None:
+            return 0, ""
+        home = self.home if self.home is not None else self.est.pos
+        for it in items:
+            if it.command not in (M.NAV_WAYPOINT, M.NAV_LOITER_TIME, M.NAV_TAKEOFF, M.NAV_LAND):
+                continue
+            ned = self.item_ned(it)
+            if it.command != M.NAV_LAND:
+                h = float(home[2] - ned[2])
+                if not TARGET_HEIGHT_MIN <= h <= TARGET_HEIGHT_MAX:
+                    return M.INVALID_PARAM7, (
+                        f"item {it.seq}: {h:.4g} m above home, not {TARGET_HEIGHT_MIN:g} to "
+                        f"{TARGET_HEIGHT_MAX:g} m"
+                    )
+            if it.lat != 0.0 or it.lon != 0.0:
+                d = float(np.hypot(*(ned[:2] - home[:2])))
+                if not d <= TARGET_DIST_MAX:
+                    return (
+                        M.INVALID_PARAM5_X,
+                        f"item {it.seq}: {d:.4g} m from home, over {TARGET_DIST_MAX:g} m",
+                    )
+        return 0, ""
 
     def _when_flying(self, action: Callable[[], None]) -> None:
         """Fly ``action`` now in flight; from the top of the takeoff while on the ground, lifting off or
@@ -644,9 +687,12 @@ class Autopilot:
         return best
 
     def set_mission(self, items: list[M.Item]) -> None:
-        """Replace the mission (already checked item by item)."""
+        """Replace the mission (each item checked, then the whole from home: MissionError)."""
         for it in items:
             M.check_item(it)
+        result, why = self.mission_infeasible(items)
+        if result:
+            raise M.MissionError(why, result)
         self.mission = MissionState(items=list(items), speed=self.params["MPC_XY_CRUISE"])
         if self.mode == Mode.MISSION:
             self.switch(Mode.HOLD)

@@ -10,6 +10,7 @@ list, read and set exactly these names.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -138,7 +139,14 @@ class ParamError(ValueError):
 class ParamTable:
     """Values of :data:`TABLE`; ``derived`` supplies the defaults the table leaves to the model."""
 
-    def __init__(self, derived: dict[str, float]) -> None:
+    def __init__(
+        self, derived: dict[str, float], check: Callable[[dict[str, float]], str] | None = None,
+        checked: frozenset[str] = frozenset(),
+    ) -> None:  # fmt: skip
+        """``check(values by name)`` says why a set of values cannot be flown ("" when it can): asked
+        before any of the ``checked`` parameters changes (e.g. that the loops stay stable)."""
+        self.check = check
+        self.checked = checked
         self.values = np.empty(len(TABLE))
         for i, p in enumerate(TABLE):
             v = p.default if p.default is not None else derived[p.name]
@@ -160,6 +168,10 @@ class ParamTable:
             raise ParamError(f"{name} = {value:g} outside [{p.lo:g}, {p.hi:g}] {p.unit}")
         if p.integer and value != int(value):
             raise ParamError(f"{name} = {value:g} is not an integer")
+        if self.check is not None and name in self.checked:
+            why = self.check({**self._by_name, name: float(value)})
+            if why:
+                raise ParamError(f"{name}={value:g} unstable ({why})")
         self.values[INDEX[name]] = float(value)
         self._by_name[name] = float(value)
         self.version += 1

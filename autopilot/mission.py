@@ -125,27 +125,61 @@ def check_item(item: Item) -> None:
 # ------------------------------------------------------------------------------------------------------
 # QGroundControl .plan files
 # ------------------------------------------------------------------------------------------------------
+def _number(where: str, value: object) -> float:
+    """A plan's number (JSON null: NaN, as QGroundControl writes an unset parameter)."""
+    if value is None:
+        return math.nan
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise MissionError(f"{where} is {value!r}, not a number")
+    return float(value)
+
+
+def _integer(where: str, value: object) -> int:
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise MissionError(f"{where} is {value!r}, not an integer")
+    return value
+
+
 def read_plan(path: str | Path) -> tuple[list[Item], tuple[float, float, float] | None]:
-    """Items and planned home (lat, lon, alt) of a QGroundControl ``.plan`` file (simple items only)."""
+    """Items and planned home (lat, lon, alt) of a QGroundControl ``.plan`` file (simple items only).
+
+    Anything malformed raises MissionError naming the file, the item and the field."""
     p = Path(path)
     try:
         data = json.loads(p.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise MissionError(f"{p}: not a readable plan file ({exc})") from exc
-    if not isinstance(data, dict) or data.get("fileType") != "Plan" or "mission" not in data:
-        raise MissionError(f"{p}: not a QGroundControl plan (fileType 'Plan' with a 'mission')")
+    if (
+        not isinstance(data, dict)
+        or data.get("fileType") != "Plan"
+        or not isinstance(data.get("mission"), dict)
+    ):
+        raise MissionError(f"{p}: not a QGroundControl plan (fileType 'Plan' with a 'mission' object)")
     mission = data["mission"]
+    raw_items = mission.get("items", [])
+    if not isinstance(raw_items, list):
+        raise MissionError(f"{p}: mission 'items' must be a list")
     items: list[Item] = []
-    for k, raw in enumerate(mission.get("items", [])):
+    for k, raw in enumerate(raw_items):
+        where = f"{p}: item {k}"
+        if not isinstance(raw, dict):
+            raise MissionError(f"{where}: not an object")
         if raw.get("type") != "SimpleItem":
-            raise MissionError(f"{p}: item {k}: only SimpleItem is supported, not {raw.get('type')!r}")
-        params = [float("nan") if v is None else float(v) for v in raw.get("params", [])]
-        if len(params) != 7:
-            raise MissionError(f"{p}: item {k}: 'params' must hold 7 numbers")
+            raise MissionError(f"{where}: only SimpleItem is supported, not {raw.get('type')!r}")
+        raw_params = raw.get("params")
+        if not isinstance(raw_params, list) or len(raw_params) != 7:
+            raise MissionError(f"{where}: 'params' must be a list of 7 numbers")
+        params = [_number(f"{where}: params[{j}]", v) for j, v in enumerate(raw_params)]
+        if "command" not in raw:
+            raise MissionError(f"{where}: no 'command'")
+        autocontinue = raw.get("autoContinue", True)
+        if not isinstance(autocontinue, bool):
+            raise MissionError(f"{where}: autoContinue is {autocontinue!r}, not true or false")
         item = Item(
-            seq=len(items), command=int(raw["command"]), frame=int(raw.get("frame", FRAME_GLOBAL_REL)),
+            seq=len(items), command=_integer(f"{where}: command", raw["command"]),
+            frame=_integer(f"{where}: frame", raw.get("frame", FRAME_GLOBAL_REL)),
             params=(params[0], params[1], params[2], params[3]), lat=params[4], lon=params[5],
-            alt=params[6], autocontinue=bool(raw.get("autoContinue", True)),
+            alt=params[6], autocontinue=autocontinue,
         )  # fmt: skip
         if item.command == NAV_RETURN_TO_LAUNCH or item.command not in NAV_COMMANDS:
             item.lat = 0.0 if not math.isfinite(item.lat) else item.lat
@@ -159,7 +193,14 @@ def read_plan(path: str | Path) -> tuple[list[Item], tuple[float, float, float] 
     if not items:
         raise MissionError(f"{p}: the mission has no items")
     home = mission.get("plannedHomePosition")
-    return items, (tuple(float(v) for v in home) if home else None)
+    if home is None:
+        return items, None
+    if not isinstance(home, list) or len(home) != 3:
+        raise MissionError(f"{p}: plannedHomePosition must be [latitude, longitude, altitude]")
+    lat, lon, alt = (_number(f"{p}: plannedHomePosition[{j}]", v) for j, v in enumerate(home))
+    if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0 and math.isfinite(alt)):
+        raise MissionError(f"{p}: plannedHomePosition {home} out of range")
+    return items, (lat, lon, alt)
 
 
 def write_plan(

@@ -68,7 +68,7 @@ class ServerOptions:
 STAT_NAMES = (
     "frames_sent", "lockstep_steps", "freewheel_steps", "resends", "stale_answers", "clamped",
     "nonfinite", "bad_data", "ignored_messages", "commands", "connections", "disconnects",
-    "send_failures", "touchdowns", "hard_landings", "gps_fix_losses", "diverged",
+    "send_failures", "touchdowns", "hard_landings", "gps_fix_losses", "diverged", "refused_clients",
 )  # fmt: skip
 
 
@@ -272,9 +272,13 @@ class SitlServer:
         self._attach(conn, addr)
 
     def _attach(self, conn: socket.socket, addr: Any) -> None:
-        if self.sock is not None:
-            self._say("a new client replaces the connected one")
-            self._detach()
+        if self.sock is not None:  # one lockstep client at a time: it owns the vehicle until it goes
+            conn.close()
+            self.stats["refused_clients"] += 1
+            where = f" from {addr[0]}:{addr[1]}" if addr else ""
+            self._say(f"a second client{where} refused: one lockstep client at a time")
+            self._announce("refused", refused_clients=self.stats["refused_clients"])
+            return
         if conn.family == socket.AF_INET:
             conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         conn.settimeout(self.options.resend_s)
@@ -296,7 +300,8 @@ class SitlServer:
             self.sock = None
 
     def _check_new_client(self) -> None:
-        """Accept a waiting connection without blocking (a restarted autopilot replaces the old)."""
+        """Accept a waiting connection without blocking: refused while a client is connected (a
+        restarted autopilot connects once the old connection has ended)."""
         assert self.listener is not None
         self.listener.setblocking(False)
         try:

@@ -53,14 +53,21 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     return p.parse_args(argv)
 
 
+def _check_ports(args: argparse.Namespace) -> None:
+    """Every port the options name, with the instance offset, is a UDP/TCP port (0 to 65535)."""
+    for name, port in (("--port", args.port), ("--gcs-bind", args.gcs_bind)):
+        if not 0 <= port + args.instance <= 65535:
+            raise ValueError(f"{name} {port} + --instance {args.instance} is not a port (0 to 65535)")
+
+
 def _targets(args: argparse.Namespace) -> tuple[tuple[str, int], ...]:
     if not args.gcs_target:
         return (("127.0.0.1", 14550 + args.instance), ("127.0.0.1", 14540 + args.instance))
     out = []
     for t in args.gcs_target:
         host, _, port = t.rpartition(":")
-        if not host or not port.isdigit():
-            raise ValueError(f"--gcs-target {t!r} is not HOST:PORT")
+        if not host or not port.isdigit() or not 0 < int(port) <= 65535:
+            raise ValueError(f"--gcs-target {t!r} is not HOST:PORT (a port 1 to 65535)")
         out.append((host, int(port)))
     return tuple(out)
 
@@ -73,8 +80,13 @@ def run(args: argparse.Namespace) -> int:
     from autopilot.sim_link import SimLink, SimLinkError, mavlink
     from heli_sitl.model.frames import geodetic_to_ned, quat_to_euler
     from heli_sitl.model.params import load_vehicle
+    from heli_sitl.model.trim import TrimError
 
-    ap = Autopilot(load_vehicle(args.vehicle))
+    _check_ports(args)
+    try:
+        ap = Autopilot(load_vehicle(args.vehicle))
+    except TrimError as exc:  # a vehicle that cannot hover cannot be flown
+        raise ValueError(f"the vehicle has no hover trim: {exc}") from None
     gcs = None
     if not args.no_gcs:
         from autopilot.gcs import GcsLink

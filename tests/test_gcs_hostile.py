@@ -324,3 +324,25 @@ def test_fly_refuses_a_malformed_plan_with_one_line(tmp_path):
     assert proc.returncode == 2, proc.stderr
     assert "item 1: params[4] is 'north', not a number" in proc.stderr and "Traceback" not in proc.stderr
     assert len(proc.stderr.strip().splitlines()) == 1
+
+
+def test_autopilot_refuses_bad_options_in_one_line(tmp_path):
+    """A GCS port beyond 65535 and a vehicle that cannot hover (80 kg on the HeLion's rotor): one
+    line naming the problem, exit status 2, no traceback."""
+    import re
+    import subprocess
+
+    helion = Path(__file__).resolve().parents[1] / "heli_sitl" / "vehicles" / "helion.toml"
+    heavy = tmp_path / "heavy.toml"
+    mass = r"^m = \{ value = [0-9.]+(.*)limits = \[5.0, 15.0\]"
+    text, n = re.subn(mass, r"m = { value = 80.0\1limits = [5.0, 150.0]", helion.read_text(), flags=re.M)
+    assert n == 1
+    heavy.write_text(text)
+    for args, message in (
+        (["--gcs-bind", "99999"], "--gcs-bind 99999 + --instance 0 is not a port"),
+        (["--vehicle", str(heavy), "--no-gcs"], "the vehicle has no hover trim"),
+    ):
+        cmd = [sys.executable, "-m", "autopilot", *args, "--port", "1", "--connect-timeout", "0.2"]
+        r = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+        assert r.returncode == 2 and message in r.stderr, r.stderr
+        assert "Traceback" not in r.stderr and r.stderr.count("\n") == 1

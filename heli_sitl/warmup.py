@@ -33,6 +33,7 @@ import selectors
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -67,9 +68,15 @@ def _sitl() -> None:
     from heli_sitl.sim.scenario import load_scenario
     from heli_sitl.sim.server import ServerOptions, SitlServer
 
-    # built as `heli-sitl sim` builds it (its constructor runs every per-frame kernel), no socket
-    options = ServerOptions(port=0, zenoh=False, report_s=0.0)
-    SitlServer(load_vehicle(), load_scenario(None), 1, options, log=io.StringIO(), effect_set=EffectSet())
+    # built as `heli-sitl sim` builds it (its constructor runs every per-frame kernel), no socket; with
+    # a telemetry log (its writes from Python: the recorder's other specialization)
+    with tempfile.TemporaryDirectory() as tmp:
+        options = ServerOptions(port=0, zenoh=False, report_s=0.0, tlog=Path(tmp) / "warm.tlog")
+        srv = SitlServer(
+            load_vehicle(), load_scenario(None), 1, options, log=io.StringIO(), effect_set=EffectSet()
+        )
+        if srv.tlog is not None:
+            srv.tlog.close()
 
 
 def _autopilot() -> None:

@@ -319,37 +319,53 @@ def test_cli_errors_are_one_line(tmp_path):
 
 def test_the_first_frames_load_no_compiled_code(tmp_path):
     """Every compiled kernel of the frame path is loaded when the server is built: answering the
-    first frames (actuator input, physics in turbulence, sensors, truth at 50 Hz, GPS) adds no
-    specialization, so the first lockstep frames are not held up (which would let a freewheeling
-    server run ahead of its client)."""
+    first frames (actuator input, physics in turbulence, sensors, truth at 50 Hz, GPS, the CSV and
+    tlog recorders) adds no specialization, so the first lockstep frames are not held up (which
+    would let a freewheeling server run ahead of its client)."""
     from heli_sitl.effects import EffectSet
     from heli_sitl.mavlink import codecs, framing
     from heli_sitl.mavlink import dialect as D
     from heli_sitl.model.params import load_vehicle
-    from heli_sitl.sim import actuators, environment, lockstep, messages, sensors, vehicle_sim
+    from heli_sitl.sim import (
+        actuators,
+        environment,
+        frame,
+        lockstep,
+        messages,
+        recorders,
+        schedule,
+        sensors,
+        vehicle_sim,
+    )
     from heli_sitl.sim.scenario import scenario_from_dict
     from heli_sitl.sim.server import ServerOptions, SitlServer
+    from heli_sitl.sim.transport import MemoryLink
 
+    modules = (codecs, framing, actuators, lockstep, messages, sensors, environment, vehicle_sim, frame)
+    modules += (recorders, schedule)
     kernels = [
         getattr(m, n)
-        for m in (codecs, framing, actuators, lockstep, messages, sensors, environment, vehicle_sim)
+        for m in modules
         for n in dir(m)
         if hasattr(getattr(m, n), "signatures") and getattr(getattr(m, n), "__module__", "") == m.__name__
     ]
-    assert actuators.apply_controls in kernels and vehicle_sim.period_step in kernels
+    assert actuators.apply_controls in kernels and frame.run_frame in kernels
+    opts = ServerOptions(port=0, zenoh=False, csv=tmp_path / "t.csv", tlog=tmp_path / "t.tlog")
     srv = SitlServer(
-        load_vehicle(), scenario_from_dict({"turbulence": {"W20": 5.0}}, "t.toml"), 3,
-        ServerOptions(port=0, zenoh=False), effect_set=EffectSet(),
+        load_vehicle(), scenario_from_dict({"turbulence": {"W20": 5.0}}, "t.toml"), 3, opts,
+        effect_set=EffectSet(),
     )  # fmt: skip
-    srv._send = lambda bufs: None
+    link = MemoryLink()
+    srv.attach(link)
     loaded = {k: list(k.signatures) for k in kernels}
     tx = D.link(255, 1)
-    srv._handle(
+    link.put(
         framing.pack(tx, tx.command_long_encode(1, 0, 511, 0, D.MSG_HIL_STATE_QUATERNION, 0, 0, 0, 0, 0, 0))
     )
     for _ in range(300):
-        srv._handle(
+        link.put(
             codecs.pack_hil_actuator_controls(tx, srv.sim.t_us, [0.0, 0.0, FLAT, 0.0, 1.0] + [0.0] * 11, 128)
         )
-    assert srv.stats["lockstep_steps"] == 300 and srv.stats["commands"] == 1
+        srv.feed()
+    assert srv.stat("lockstep_steps") == 300 and srv.stat("commands") == 1
     assert {k: list(k.signatures) for k in kernels} == loaded

@@ -291,8 +291,8 @@ def test_compiled_period_is_the_step_by_step_period(helion, hover_trim):
     cfg = PhysicsConfig(wind=env.WindConfig(steady_ned=(2.0, -1.0, 0.0), turbulence_W20=8.0))
     a = VehicleSim(helion, cfg, np.random.default_rng(4))
     b = VehicleSim(helion, cfg, np.random.default_rng(4))
-    assert a._fast and b._fast
-    b._fast = False  # the Python composition of the same steps
+    assert a.fast and b.fast
+    b.fast = False  # the Python composition of the same steps
     for sim in (a, b):
         sim.set_inputs(hover_trim.u + np.array([0.0, 0.0, 0.02, 0.0]), run=True)
     keys, top = set(), 0.0

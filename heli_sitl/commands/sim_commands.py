@@ -53,6 +53,10 @@ def add_parser(sub: Any, name: str) -> None:
         )  # fmt: skip
         p.add_argument("--no-zenoh", action="store_true", help="do not publish on zenoh")
         p.add_argument("--resend", type=float, default=0.2, metavar="S", help="re-send wait, wall seconds")
+        p.add_argument(
+            "--no-freewheel", action="store_true",
+            help="simulated time waits for the client's first answer too (default: frames flow until it)",
+        )  # fmt: skip
         p.add_argument("--cpu", type=int, metavar="N", help="pin the process to CPU N")
         p.add_argument("--quiet", action="store_true", help="no periodic progress lines")
         p.add_argument(
@@ -161,6 +165,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
         speed=speed,
         resend_s=args.resend,
         duration_s=args.duration,
+        wait_first_answer=args.no_freewheel,
         tlog=Path(args.tlog) if args.tlog else None,
         csv=Path(args.csv) if args.csv else None,
         csv_every=csv_every,

@@ -118,17 +118,27 @@ class Dryden:
     Gust axes: u along the mean wind (north when calm), v to its right, w down.
     """
 
-    def __init__(self, W20: float, dt: float, rng: np.random.Generator, V_min: float = 1.0) -> None:
+    def __init__(
+        self,
+        W20: float,
+        dt: float,
+        rng: np.random.Generator,
+        V_min: float = 1.0,
+        mem: np.ndarray | None = None,
+    ) -> None:
         self.W20 = float(W20)
         self.dt = float(dt)
         self.rng = rng
-        self.V_min = float(V_min)
-        # all numbers of the filters in one array (fewer arguments to pass the compiled step),
-        # these views of it updated in place: the discretization (Ad, the noise factor Lq, C',
-        # the sigmas, the (V, h) it was made for, V = 0: none yet), the state and the gusts
-        self.rec = DRYDEN.new()  # read by name; the views below are of it
-        self.buf = DRYDEN.flat(self.rec)
+        # all numbers of the filters in one DRYDEN record (``mem``: its memory, a float64 array of
+        # DRYDEN.size given by the owner, e.g. the vehicle's; else its own), these views of it
+        # updated in place: the discretization (Ad, the noise factor Lq, C', the sigmas, the (V, h)
+        # it was made for, V = 0: none yet), the state, the gusts, the block of white noise (the
+        # same sequence drawn a block at a time) and the row of it used next
+        self.buf = DRYDEN.flat(DRYDEN.new()) if mem is None else mem
+        self.rec = self.buf.view(DRYDEN.dtype)  # read by name; the views below are of it
         r = self.rec
+        r["V_min"] = V_min
+        self.V_min = float(V_min)
         self._Ad = r["Ad"][0]
         self._Ad[:] = np.eye(5)
         self._Lq = r["Lq"][0]
@@ -136,9 +146,9 @@ class Dryden:
         self._sigma = r["sigma"][0]
         self._key = r["key"][0]
         self.state = r["x"][0]
-        # white noise drawn a block at a time (the same sequence); _st[0] the row used next
-        self._noise = np.zeros((NOISE_BLOCK, 5))
-        self._st = np.array([NOISE_BLOCK], dtype=np.int64)
+        self._noise = r["noise"][0]
+        self._row = r["row"]
+        self._row[:] = NOISE_BLOCK
         self.gust = r["gust"][0]
 
     def _discretize(self, V: float, h: float) -> None:
@@ -164,7 +174,7 @@ class Dryden:
     def _refill(self) -> None:
         """The next block of standard normals."""
         self.rng.standard_normal(out=self._noise)
-        self._st[0] = 0
+        self._row[:] = 0
 
     def step(self, h_m: float, V: float) -> np.ndarray:
         """Advance one step; gusts (u_g, v_g, w_g) [m/s] in the gust axes."""
@@ -173,10 +183,7 @@ class Dryden:
     def advance(self, h_m: float, V: float) -> np.ndarray:
         """:meth:`step` into the array ``gust`` (updated in place by the next step)."""
         while True:
-            code = dryden_advance(
-                self._Ad, self._Lq, self._C, self._sigma, self._noise, self._st, self._key, self.V_min,
-                self.state, self.gust, h_m, V,
-            )  # fmt: skip
+            code = dryden_advance_buf(self.buf, h_m, V)
             if code == DRYDEN_OK:
                 return self.gust
             self.prepare(code, h_m, V)
@@ -215,9 +222,13 @@ def dryden_gusts(
 NOISE_BLOCK = 256
 DRYDEN_OK, DRYDEN_DISCRETIZE, DRYDEN_NOISE = 0, 1, 2
 # the Dryden filters' numbers: the discretization (Ad, the noise factor Lq, C', the sigmas, the
-# (V, h) it was made for), the state x and the gusts; the wind's: steady (NED), the gust axes
+# (V, h) it was made for), the state x, the gusts, the least airspeed, the block of white noise and
+# the row of it used next (a whole number); the wind's: steady (NED), the gust axes
 # (cos, sin of the mean wind's direction), the wind now (NED)
-DRYDEN = Record("Dryden", Ad=(5, 5), Lq=(5, 5), C=(3, 5), sigma=3, key=2, x=5, gust=3)
+DRYDEN = Record(
+    "Dryden", Ad=(5, 5), Lq=(5, 5), C=(3, 5), sigma=3, key=2, x=5, gust=3, V_min=1, row=1,
+    noise=(NOISE_BLOCK, 5),
+)  # fmt: skip
 WIND = Record("Wind", steady=3, axes=2, value=3)
 DF, WF = DRYDEN.offsets, WIND.offsets
 
@@ -241,19 +252,31 @@ def dryden_advance(
 
     Returns ``DRYDEN_OK``, or without stepping ``DRYDEN_DISCRETIZE`` when V or h (clamped to
     ``V_min`` and 10 ft) moved more than 5 % from those of the discretization, ``DRYDEN_NOISE``
-    when the noise block is spent.
+    when the noise block is spent. ``st``: the row of ``noise`` used next (a whole number, float).
     """
     V = max(V, V_min)
     h = max(h_m, 10.0 * FT)
     kV, kh = key[0], key[1]
     if kV == 0.0 or abs(V - kV) > 0.05 * kV or abs(h - kh) > 0.05 * kh:
         return DRYDEN_DISCRETIZE
-    row = st[0]
+    row = int(st[0])
     if row == noise.shape[0]:
         return DRYDEN_NOISE
     _dryden_step(Ad, Lq, C, sigma, noise[row], x, out)
     st[0] = row + 1
     return DRYDEN_OK
+
+
+@kernel
+def dryden_advance_buf(dbuf: np.ndarray, h_m: float, V: float) -> int:
+    """:func:`dryden_advance` on the arrays of a ``DRYDEN`` record (``Dryden.buf``)."""
+    return dryden_advance(
+        dbuf[DF.Ad : DF.Ad + 25].reshape((5, 5)), dbuf[DF.Lq : DF.Lq + 25].reshape((5, 5)),
+        dbuf[DF.C : DF.C + 15].reshape((3, 5)), dbuf[DF.sigma : DF.sigma + 3],
+        dbuf[DF.noise : DF.noise + NOISE_BLOCK * 5].reshape((NOISE_BLOCK, 5)), dbuf[DF.row : DF.row + 1],
+        dbuf[DF.key : DF.key + 2], dbuf[DF.V_min], dbuf[DF.x : DF.x + 5], dbuf[DF.gust : DF.gust + 3],
+        h_m, V,
+    )  # fmt: skip
 
 
 @kernel
@@ -293,16 +316,29 @@ class WindConfig:
 
 
 class Wind:
-    """The wind the vehicle flies in: a steady vector plus Dryden turbulence (when W20 > 0)."""
+    """The wind the vehicle flies in: a steady vector plus Dryden turbulence (when W20 > 0).
 
-    def __init__(self, config: WindConfig, dt: float, rng: np.random.Generator) -> None:
+    ``mem``, ``dryden_mem``: the memory of its ``WIND`` record and of the filters' ``DRYDEN``
+    record, given by the owner (the vehicle's); else its own.
+    """
+
+    def __init__(
+        self,
+        config: WindConfig,
+        dt: float,
+        rng: np.random.Generator,
+        mem: np.ndarray | None = None,
+        dryden_mem: np.ndarray | None = None,
+    ) -> None:
         self.config = config
-        self.rec = WIND.new()  # read by name; steady, axes and value below are views of it
-        self.buf = WIND.flat(self.rec)
+        self.buf = WIND.flat(WIND.new()) if mem is None else mem
+        self.rec = self.buf.view(WIND.dtype)  # read by name; steady, axes and value below are views of it
         r = self.rec
         self.steady = r["steady"][0]
         self.steady[:] = np.asarray(config.steady_ned, dtype=float)
-        self.dryden = Dryden(config.turbulence_W20, dt, rng) if config.turbulence_W20 > 0 else None
+        self.dryden = (
+            Dryden(config.turbulence_W20, dt, rng, mem=dryden_mem) if config.turbulence_W20 > 0 else None
+        )
         self.gust_axes = self.dryden.gust if self.dryden is not None else np.array([0.0, 0.0, 0.0])
         self.value = r["value"][0]  # NED [m/s], updated in place
         self.value[:] = self.steady
@@ -318,10 +354,7 @@ class Wind:
         if d is None:
             return self.value
         while True:
-            code = wind_step(
-                d._Ad, d._Lq, d._C, d._sigma, d._noise, d._st, d._key, d.V_min, d.state, d.gust,
-                self.steady, self.axes, self.value, height_m, v_ned,
-            )  # fmt: skip
+            code = wind_step_buf(d.buf, self.buf, height_m, v_ned)
             if code == DRYDEN_OK:
                 return self.value
             d.prepare(code, height_m, wind_airspeed(self.steady, v_ned))
@@ -369,20 +402,14 @@ def wind_step(
 
 
 @kernel
-def wind_step_buf(
-    dbuf: np.ndarray,
-    noise: np.ndarray,
-    st: np.ndarray,
-    V_min: float,
-    wbuf: np.ndarray,
-    height_m: float,
-    v_ned: np.ndarray,
-) -> int:
-    """:func:`wind_step` on the arrays of ``Dryden.buf`` (``dbuf``) and ``Wind.buf`` (``wbuf``)."""
+def wind_step_buf(dbuf: np.ndarray, wbuf: np.ndarray, height_m: float, v_ned: np.ndarray) -> int:
+    """:func:`wind_step` on the arrays of a ``DRYDEN`` record (``dbuf``) and a ``WIND`` record
+    (``wbuf``)."""
     return wind_step(
         dbuf[DF.Ad : DF.Ad + 25].reshape((5, 5)), dbuf[DF.Lq : DF.Lq + 25].reshape((5, 5)),
-        dbuf[DF.C : DF.C + 15].reshape((3, 5)), dbuf[DF.sigma : DF.sigma + 3], noise, st,
-        dbuf[DF.key : DF.key + 2], V_min, dbuf[DF.x : DF.x + 5], dbuf[DF.gust : DF.gust + 3],
+        dbuf[DF.C : DF.C + 15].reshape((3, 5)), dbuf[DF.sigma : DF.sigma + 3],
+        dbuf[DF.noise : DF.noise + NOISE_BLOCK * 5].reshape((NOISE_BLOCK, 5)), dbuf[DF.row : DF.row + 1],
+        dbuf[DF.key : DF.key + 2], dbuf[DF.V_min], dbuf[DF.x : DF.x + 5], dbuf[DF.gust : DF.gust + 3],
         wbuf[WF.steady : WF.steady + 3], wbuf[WF.axes : WF.axes + 2], wbuf[WF.value : WF.value + 3],
         height_m, v_ned,
     )  # fmt: skip

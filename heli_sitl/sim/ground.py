@@ -22,6 +22,8 @@ from heli_sitl.model import state as S
 # layout of the ground parameter vector read by the kernel
 G_K, G_C, G_MU, G_V_SLIP, G_N = range(5)
 G_POINTS = 5  # then n_points rows of (x, y, z)
+N_CONTACT_POINTS = 5  # the four skid-tube ends and the tail-boom end (SkidConfig.points)
+GP_SIZE = G_POINTS + 3 * N_CONTACT_POINTS  # length of SkidConfig.vector()
 
 
 @dataclass(frozen=True)

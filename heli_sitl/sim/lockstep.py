@@ -1,17 +1,25 @@
-"""The lockstep rule: which answer advances simulated time.
+"""When simulated time advances: the lockstep rule, the start before the first answer, the pacing.
 
 The SITL sends the frame of time ``pending_us`` and advances one period when the answer to it
 arrives. An answer whose ``time_usec`` is an older frame's time (on a period boundary, before the
 pending frame and within 1 s of it: a repeated answer, or the answer to a frame sent while
 freewheeling) is stale: counted, not applied, time does not advance. Any other ``time_usec``
 (the pending frame's, 0, or a time the SITL never sent) answers the pending frame.
+
+Before a client's first answer the SITL freewheels (PX4's convention: its clock starts from the
+frames) unless it was told to wait for the answer (:attr:`Pacer.wait_first`). ``--speed K`` holds
+simulated time to K times the wall clock (:class:`Pacer`); a client slower than that runs slower,
+and the pacing never races to catch up more than it fell behind.
 """
 
 from __future__ import annotations
 
+import time
+
 from heli_sitl.compiled import kernel
 
 STALE_WINDOW_US = 1_000_000
+CATCH_UP_S = 0.02  # the most the pacing makes up after falling behind
 
 
 @kernel
@@ -22,3 +30,36 @@ def is_stale(time_usec: int, pending_us: int, period_us: int) -> bool:
         and time_usec % period_us == 0
         and pending_us - time_usec <= STALE_WINDOW_US
     )
+
+
+class Pacer:
+    """Simulated time held to ``speed`` times the wall clock (None: as fast as it goes), and the
+    real-time factor achieved in lockstep."""
+
+    def __init__(self, speed: float | None, period_us: int) -> None:
+        self.speed = speed
+        self.period_us = period_us
+        self._wall = 0.0  # the wall time of simulated time _t_us
+        self._t_us = 0
+        self.lockstep_wall = 0.0  # wall seconds spent in lockstep
+
+    def anchor(self, t_us: int) -> None:
+        """Simulated time ``t_us`` is now (a client connected, lockstep began)."""
+        self._wall, self._t_us = time.perf_counter(), t_us
+
+    def due(self, t_us: int) -> float:
+        """The wall time at which simulated time ``t_us`` is due (at speed 1 in freewheel at max)."""
+        speed = self.speed or 1.0
+        return self._wall + (t_us - self._t_us) * 1e-6 / speed
+
+    def wait(self, t_us: int) -> None:
+        """Sleep until simulated time ``t_us`` is due (no-op at --speed max); behind by more than
+        CATCH_UP_S (a slow client, a stall), re-anchor instead of racing to catch up."""
+        if self.speed is None:
+            return
+        due = self.due(t_us)
+        now = time.perf_counter()
+        if due > now:
+            time.sleep(due - now)
+        elif now - due > CATCH_UP_S:
+            self._wall, self._t_us = now, t_us - self.period_us

@@ -14,10 +14,14 @@ import numpy as np
 
 from heli_sitl.compiled import kernel
 from heli_sitl.mavlink import codecs
+from heli_sitl.mavlink.dialect import mavlink
 from heli_sitl.model import state as S
 from heli_sitl.model.frames import euler_to_wxyz, ned_to_geodetic_at
 
 I32_MIN, I32_MAX = -(2**31), 2**31 - 1
+MAV_TYPE_HELICOPTER = mavlink.MAV_TYPE_HELICOPTER
+MAV_AUTOPILOT_INVALID = mavlink.MAV_AUTOPILOT_INVALID
+MAV_STATE_ACTIVE = mavlink.MAV_STATE_ACTIVE
 G_TO_MILLI_G = 1000.0 / 9.80665
 
 
@@ -146,3 +150,12 @@ def raw_rpm_frame(
 ) -> int:
     """RAW_RPM of the main rotor (index 0) [rpm]."""
     return codecs.raw_rpm_pack(buf, off, 0, rpm, seq, sysid, compid, scratch)
+
+
+@kernel
+def heartbeat_frame(buf: np.ndarray, off: int, seq: int, sysid: int, compid: int) -> int:
+    """The SITL's HEARTBEAT: a helicopter (``MAV_TYPE_HELICOPTER``), no autopilot of its own
+    (``MAV_AUTOPILOT_INVALID``), base and custom mode 0, ``MAV_STATE_ACTIVE``."""
+    return codecs.heartbeat_pack(
+        buf, off, MAV_TYPE_HELICOPTER, MAV_AUTOPILOT_INVALID, 0, 0, MAV_STATE_ACTIVE, seq, sysid, compid
+    )

@@ -169,16 +169,29 @@ IMU_CONSTANTS = Record(
 MAG_CONSTANTS = Record("MagConstants", field=3, offset=3, sigma=1)
 BARO_STATE = Record("BaroState", a=1, q=1, sigma=1, dT=1, home_alt=1, drift=1)
 GPS_CONSTANTS = Record("GpsConstants", a=1, q=1, wander_sigma=3, noise_sigma=3, vel_sigma=3, offset=3)
+BLOCK = 1024  # IMU noise rows drawn at once
+STREAM = 4 * BLOCK * 12  # standard normals held in the stream buffer
 # Sensors.buf: the Gauss-Markov IMU biases (accel, gyro), the records above, the readings of the
-# last frame (HIL_SENSOR's 13 values, xacc .. temperature); the GPS delay line follows it
+# last frame (HIL_SENSOR's 13 values, xacc .. temperature), the GPS's constants, wander state, home
+# frame (frames.home_frame), last report (measurement time [us], lat, lon [deg], alt [m], v_n, v_e,
+# v_d [m/s]) and reported accuracies [m], the stream of standard normals and the IMU's block of
+# noise rows; the GPS delay line (one row of true NED position and velocity per frame) follows it
 SENSORS = Record(
-    "Sensors", imu_bias=6, imu=IMU_CONSTANTS.size, mag=MAG_CONSTANTS.size, baro=BARO_STATE.size, values=13
-)
-# the counters: the IMU noise row used next, the stream's cursor, the truth rows recorded
-COUNTERS = Record("SensorCounters", np.int64, row=1, cursor=1, truth=1)
+    "Sensors", imu_bias=6, imu=IMU_CONSTANTS.size, mag=MAG_CONSTANTS.size, baro=BARO_STATE.size, values=13,
+    gps_c=GPS_CONSTANTS.size, wander=3, geo=5, gps_out=7, eph=1, epv=1, stream=STREAM, noise=(BLOCK, 12),
+)  # fmt: skip
+# the counters: the IMU noise row used next, the stream's cursor, the truth rows recorded, the GPS
+# delay [frames], the sensor period [us], the cursor beyond which the stream is refilled first
+COUNTERS = Record("SensorCounters", np.int64, row=1, cursor=1, truth=1, delay=1, period_us=1, low=1)
 IC, MC, BC, GC = IMU_CONSTANTS.offsets, MAG_CONSTANTS.offsets, BARO_STATE.offsets, GPS_CONSTANTS.offsets
 SN, CN = SENSORS.offsets, COUNTERS.offsets
-N_SENSORS, N_IMU_C, N_MAG_C, N_BARO = SENSORS.size, IMU_CONSTANTS.size, MAG_CONSTANTS.size, BARO_STATE.size
+N_SENSORS = SENSORS.size
+N_IMU_C, N_MAG_C, N_BARO, N_GPS_C = (
+    IMU_CONSTANTS.size,
+    MAG_CONSTANTS.size,
+    BARO_STATE.size,
+    GPS_CONSTANTS.size,
+)
 
 
 @kernel
@@ -202,29 +215,34 @@ def imu_sample(
 
 
 @kernel
-def _imu_noise_row(st: np.ndarray, stream: np.ndarray, noise: np.ndarray) -> np.ndarray:
+def _imu_noise_row(sbuf: np.ndarray, st: np.ndarray) -> np.ndarray:
     """The IMU's next row of 12 standard normals; a spent block is refilled from the stream."""
-    block = noise.shape[0]
-    if st[CN.row] == block:
+    if st[CN.row] == BLOCK:
         k = st[CN.cursor]
-        flat = noise.reshape(block * 12)
-        for i in range(block * 12):
-            flat[i] = stream[k + i]
-        st[CN.cursor] = k + block * 12
+        for i in range(BLOCK * 12):
+            sbuf[SN.noise + i] = sbuf[SN.stream + k + i]
+        st[CN.cursor] = k + BLOCK * 12
         st[CN.row] = 0
-    row = noise[st[CN.row]]
+    r = SN.noise + 12 * st[CN.row]
     st[CN.row] += 1
-    return row
+    return sbuf[r : r + 12]
 
 
 @kernel
-def _record_truth(st: np.ndarray, hist: np.ndarray, x: np.ndarray, v_ned: np.ndarray) -> None:
+def record_truth(sbuf: np.ndarray, st: np.ndarray, x: np.ndarray, v_ned: np.ndarray) -> None:
     """This frame's true NED position (x[0:3]) and velocity into the GPS delay line."""
-    i = st[CN.truth] % hist.shape[0]
+    rows = (sbuf.shape[0] - N_SENSORS) // 6
+    i = N_SENSORS + 6 * (st[CN.truth] % rows)
     for k in range(3):
-        hist[i, k] = x[k]
-        hist[i, 3 + k] = v_ned[k]
+        sbuf[i + k] = x[k]
+        sbuf[i + 3 + k] = v_ned[k]
     st[CN.truth] += 1
+
+
+@kernel
+def needs_refill(st: np.ndarray) -> bool:
+    """Whether the stream must be refilled before the next frame's draws (:meth:`Sensors._refill`)."""
+    return st[CN.cursor] > st[CN.low]
 
 
 @kernel
@@ -233,20 +251,14 @@ def sensor_frame(
     y: np.ndarray,
     sbias: np.ndarray,
     v_ned: np.ndarray,
+    sbuf: np.ndarray,
     st: np.ndarray,
-    stream: np.ndarray,
-    noise: np.ndarray,
-    imu_bias: np.ndarray,
-    imu_c: np.ndarray,
-    mag_c: np.ndarray,
-    baro_c: np.ndarray,
-    hist: np.ndarray,
     record: bool,
     do_mag: bool,
     do_baro: bool,
-    values: np.ndarray,
 ) -> None:
-    """One sensor frame of the HIL_SENSOR readings into ``values`` (xacc .. temperature, 13).
+    """One sensor frame of the HIL_SENSOR readings into ``values`` (xacc .. temperature, 13) of
+    ``sbuf`` (``Sensors.buf``; ``st``: its ``COUNTERS``).
 
     The models of :class:`Sensors`, in its draw order: (optionally) the truth recorded for the GPS
     delay line; the IMU (true specific force ``y[O_A_X:O_A_Z+1]`` and body rates ``x[P:R+1]``,
@@ -254,21 +266,23 @@ def sensor_frame(
     biases); if ``do_mag`` the magnetometer (the NED field rotated into body axes by the 3-2-1
     Euler angles, Eq 2, plus the offset and white noise [gauss]); if ``do_baro`` the barometer
     (ISA pressure at the home altitude - z [m], plus the Gauss-Markov drift and white noise
-    [hPa]). Magnetometer and barometer readings not due keep their last values. ``imu_c``,
-    ``mag_c``, ``baro_c``: ``IMU_CONSTANTS``, ``MAG_CONSTANTS`` and ``BARO_STATE`` records.
+    [hPa]). Magnetometer and barometer readings not due keep their last values.
     """
     if record:
-        _record_truth(st, hist, x, v_ned)
-    row = _imu_noise_row(st, stream, noise)
+        record_truth(sbuf, st, x, v_ned)
+    row = _imu_noise_row(sbuf, st)
+    values = sbuf[SN.values : SN.values + 13]
+    stream = sbuf[SN.stream : SN.stream + STREAM]
     acc = np.empty(3)
     gyr = np.empty(3)
     for i in range(3):
         gyr[i] = x[S.P + i] + sbias[LB.B_P + i]
         acc[i] = y[S.O_A_X + i] + sbias[LB.B_AX + i]
     out = values[0:6]
-    imu_sample(acc, gyr, row, imu_bias, imu_c, out)
+    imu_sample(acc, gyr, row, sbuf[SN.imu_bias : SN.imu_bias + 6], sbuf[SN.imu : SN.imu + N_IMU_C], out)
     if do_mag:
         # the earth field in body axes, R_n_b^T f (R_n_b of Eq 2, body to NED)
+        mag_c = sbuf[SN.mag : SN.mag + N_MAG_C]
         f = MC.field
         m0, m1, m2 = ned_to_body(mag_c[f], mag_c[f + 1], mag_c[f + 2], x[S.PHI], x[S.THETA], x[S.PSI])
         values[6] = m0 + mag_c[MC.offset]
@@ -280,6 +294,7 @@ def sensor_frame(
                 values[6 + i] = values[6 + i] + mag_c[MC.sigma] * stream[k + i]
             st[CN.cursor] = k + 3
     if do_baro:
+        baro_c = sbuf[SN.baro : SN.baro + N_BARO]
         h = baro_c[BC.home_alt] - x[S.Z_N]
         T = isa_temperature(h) + baro_c[BC.dT]
         p = isa_pressure(h)
@@ -299,14 +314,13 @@ def sensor_message(
     y: np.ndarray,
     sbias: np.ndarray,
     v_ned: np.ndarray,
-    st: np.ndarray,
-    stream: np.ndarray,
-    noise: np.ndarray,
     sbuf: np.ndarray,
+    st: np.ndarray,
     record: bool,
     do_mag: bool,
     do_baro: bool,
     buf: np.ndarray,
+    off: int,
     time_usec: int,
     fields: int,
     seq: int,
@@ -314,54 +328,41 @@ def sensor_message(
     compid: int,
     scratch: np.ndarray,
 ) -> int:
-    """:func:`sensor_frame` on the arrays of ``Sensors.buf`` (``sbuf``: a ``SENSORS`` record, then
-    the GPS delay line), then its HIL_SENSOR frame at ``buf[0:]``; returns the frame length."""
+    """:func:`sensor_frame`, then its HIL_SENSOR frame at ``buf[off:]``; returns the frame length."""
+    sensor_frame(x, y, sbias, v_ned, sbuf, st, record, do_mag, do_baro)
     values = sbuf[SN.values : SN.values + 13]
-    hist = sbuf[N_SENSORS:].reshape(((sbuf.shape[0] - N_SENSORS) // 6, 6))
-    sensor_frame(
-        x, y, sbias, v_ned, st, stream, noise, sbuf[SN.imu_bias : SN.imu_bias + 6],
-        sbuf[SN.imu : SN.imu + N_IMU_C], sbuf[SN.mag : SN.mag + N_MAG_C],
-        sbuf[SN.baro : SN.baro + N_BARO], hist, record, do_mag, do_baro, values,
-    )  # fmt: skip
-    return hil_sensor_frame(buf, 0, time_usec, values, fields, seq, sysid, compid, scratch)
+    return hil_sensor_frame(buf, off, time_usec, values, fields, seq, sysid, compid, scratch)
 
 
 @kernel
-def gps_sample(
-    hist: np.ndarray,
-    st: np.ndarray,
-    stream: np.ndarray,
-    delay: int,
-    period_us: int,
-    t_us: int,
-    gps_c: np.ndarray,
-    wander: np.ndarray,
-    geo: np.ndarray,
-    out: np.ndarray,
-) -> None:
-    """One GPS report into ``out`` = (measurement time [us], lat [deg], lon [deg], alt [m],
-    v_n, v_e, v_d [m/s]): the true NED position and velocity ``delay`` frames old (the delay line
-    ``hist``), plus the constant offset, the Gauss-Markov wander (updated in place) and white
-    noise, converted to geodetic (flat earth, ``geo`` as in ``messages.hil_state_quaternion_frame``).
+def gps_sample(sbuf: np.ndarray, st: np.ndarray, t_us: int) -> None:
+    """One GPS report into ``gps_out`` of ``sbuf`` (``Sensors.buf``; ``st``: its ``COUNTERS``) =
+    (measurement time [us], lat [deg], lon [deg], alt [m], v_n, v_e, v_d [m/s]): the true NED
+    position and velocity ``delay`` frames old (the delay line), plus the constant offset, the
+    Gauss-Markov wander (updated in place) and white noise, converted to geodetic (flat earth, the
+    home frame ``geo`` as in ``messages.hil_state_quaternion_frame``).
 
-    ``gps_c``: a ``GPS_CONSTANTS`` record; 9 standard normals from the stream: wander 3, position
-    noise 3, velocity noise 3.
+    9 standard normals from the stream: wander 3, position noise 3, velocity noise 3.
     """
-    n = hist.shape[0]
+    n = (sbuf.shape[0] - N_SENSORS) // 6
+    gps_c = sbuf[SN.gps_c : SN.gps_c + N_GPS_C]
+    wander = sbuf[SN.wander : SN.wander + 3]
+    out = sbuf[SN.gps_out : SN.gps_out + 7]
+    stream = sbuf[SN.stream : SN.stream + STREAM]
     hist_n = st[CN.truth]
-    lag = min(delay, hist_n - 1)
-    row = (hist_n - 1 - lag) % n
-    out[0] = max(0, t_us - lag * period_us)
+    lag = min(st[CN.delay], hist_n - 1)
+    row = N_SENSORS + 6 * ((hist_n - 1 - lag) % n)
+    out[0] = max(0, t_us - lag * st[CN.period_us])
     k = st[CN.cursor]
     st[CN.cursor] = k + 9
     pos = np.empty(3)
     for i in range(3):
         wander[i] = gps_c[GC.a] * wander[i] + gps_c[GC.q] * gps_c[GC.wander_sigma + i] * stream[k + i]
         pos[i] = (
-            hist[row, i] + gps_c[GC.offset + i] + wander[i] + gps_c[GC.noise_sigma + i] * stream[k + 3 + i]
+            sbuf[row + i] + gps_c[GC.offset + i] + wander[i] + gps_c[GC.noise_sigma + i] * stream[k + 3 + i]
         )
-        out[4 + i] = hist[row, 3 + i] + gps_c[GC.vel_sigma + i] * stream[k + 6 + i]
-    out[1], out[2], out[3] = ned_to_geodetic_at(pos[0], pos[1], pos[2], geo)
+        out[4 + i] = sbuf[row + 3 + i] + gps_c[GC.vel_sigma + i] * stream[k + 6 + i]
+    out[1], out[2], out[3] = ned_to_geodetic_at(pos[0], pos[1], pos[2], sbuf[SN.geo : SN.geo + 5])
 
 
 def _gm(tau: float, sigma: float, dt: float) -> tuple[float, float]:
@@ -394,10 +395,12 @@ class Sensors:
     drawing each when needed): the IMU takes its noise 1024 rows of 12 at once, the magnetometer 3
     per sample, the barometer 2 and the GPS 9 per report. :meth:`frame` samples the IMU,
     magnetometer and barometer of one sensor frame in one compiled call (:func:`sensor_frame`).
+    The numbers are one ``SENSORS`` record and the GPS delay line (``buf``) and one ``COUNTERS``
+    record (``counters``).
     """
 
-    BLOCK = 1024  # IMU noise rows drawn at once
-    STREAM = 4 * BLOCK * 12  # standard normals held in the stream buffer
+    BLOCK = BLOCK
+    STREAM = STREAM
 
     def __init__(
         self,
@@ -420,34 +423,36 @@ class Sensors:
         imu_bias = np.concatenate(
             [rng.normal(0.0, imu.accel_bias_instability, 3), rng.normal(0.0, imu.gyro_bias_instability, 3)]
         )
+        g = config.gps
+        self.gps_delay = max(0, round(g.latency_s / dt))
+        # the numbers of the compiled frame in one array: the SENSORS record (read here by name)
+        # and after it the GPS delay line, one row per sensor frame
+        self.buf = np.zeros(SENSORS.size + (self.gps_delay + 1) * 6)
+        self.rec = self.buf[: SENSORS.size].view(SENSORS.dtype)
+        r = self.rec
         # the stream of standard normals; its first block is the IMU's first
-        self._stream = np.empty(self.STREAM)
+        self._stream = r["stream"][0]
         rng.standard_normal(out=self._stream)
-        self._low = self.STREAM - (self.BLOCK * 12 + 64)  # refill when the cursor passes this
-        self._noise = self._stream[: self.BLOCK * 12].reshape(self.BLOCK, 12).copy()
+        self._noise = r["noise"][0]
+        self._noise[:] = self._stream[: BLOCK * 12].reshape(BLOCK, 12)
         self.counters = COUNTERS.new()  # read by name; _st is the kernels' view
-        self.counters["cursor"] = self.BLOCK * 12
         self._st = COUNTERS.flat(self.counters)
+        c = self.counters
+        c["row"], c["cursor"] = 0, BLOCK * 12
+        c["delay"], c["period_us"] = self.gps_delay, period_us
+        c["low"] = STREAM - (BLOCK * 12 + 64)  # refill when the cursor passes this
         mag_on = config.mag.turn_on
         mag_offset = mag_on * self._take(3) if mag_on > 0 else np.zeros(3)
         baro_a, baro_q = _gm(config.baro.drift_tau, config.baro.drift_hpa, 1.0 / config.baro.rate_hz)
         drift = config.baro.drift_hpa * float(self._take(1)[0]) if config.baro.drift_hpa > 0 else 0.0
-        # GPS: delay line of the true position/velocity, one row per sensor frame
-        g = config.gps
-        self.gps_delay = max(0, round(g.latency_s / dt))
-        # the numbers of the compiled frame in one array (fewer arguments to pass it): the SENSORS
-        # record (read here by name) and after it the GPS delay line
-        self.buf = np.zeros(SENSORS.size + (self.gps_delay + 1) * 6)
-        self.rec = self.buf[: SENSORS.size].view(SENSORS.dtype)
-        r = self.rec
         self.imu_bias = r["imu_bias"][0]
         self.imu_bias[:] = imu_bias
         self._imu_c = r["imu"][0]
-        c = self._imu_c.view(IMU_CONSTANTS.dtype)
-        c["accel_sigma"] = imu.accel_noise_density * math.sqrt(imu.rate_hz)
-        c["gyro_sigma"] = imu.gyro_noise_density * math.sqrt(imu.rate_hz)
-        c["accel_a"], c["accel_q"], c["gyro_a"], c["gyro_q"] = a_a, q_a, a_g, q_g
-        c["turn_on"] = turn_on
+        ic = self._imu_c.view(IMU_CONSTANTS.dtype)
+        ic["accel_sigma"] = imu.accel_noise_density * math.sqrt(imu.rate_hz)
+        ic["gyro_sigma"] = imu.gyro_noise_density * math.sqrt(imu.rate_hz)
+        ic["accel_a"], ic["accel_q"], ic["gyro_a"], ic["gyro_q"] = a_a, q_a, a_g, q_g
+        ic["turn_on"] = turn_on
         self._mag_c = r["mag"][0]
         m = self._mag_c.view(MAG_CONSTANTS.dtype)
         m["field"], m["offset"], m["sigma"] = config.mag.field_ned(), mag_offset, config.mag.noise
@@ -460,31 +465,23 @@ class Sensors:
         self.values = r["values"][0]  # the readings of the last frame (xacc .. temperature)
         self._hist = self.buf[SENSORS.size :].reshape(self.gps_delay + 1, 6)
         self.gps_a, self.gps_q = _gm(g.wander_tau, 1.0, 1.0 / g.rate_hz)
-        self.gps_wander = self._take(3) * np.array([g.wander_h, g.wander_h, g.wander_v])
-        self._gps_c = np.zeros(GPS_CONSTANTS.size)
-        gc = self._gps_c.view(GPS_CONSTANTS.dtype)
+        self.gps_wander = r["wander"][0]
+        self.gps_wander[:] = self._take(3) * np.array([g.wander_h, g.wander_h, g.wander_v])
+        gc = r["gps_c"][0].view(GPS_CONSTANTS.dtype)
         gc["a"], gc["q"] = self.gps_a, self.gps_q
         gc["wander_sigma"] = (g.wander_h, g.wander_h, g.wander_v)
         gc["noise_sigma"] = (g.noise_h, g.noise_h, g.noise_v)
         gc["vel_sigma"] = (g.vel_noise_h, g.vel_noise_h, g.vel_noise_v)
         gc["offset"] = self._take(3) * np.array([g.offset_h, g.offset_h, g.offset_v])
         self.gps_offset = gc["offset"][0]
-        self.geo = home_frame(*home)
-        self._gps_out = np.zeros(7)
-        self._frame_args = (
-            self._st,
-            self._stream,
-            self._noise,
-            self.imu_bias,
-            self._imu_c,
-            self._mag_c,
-            self._baro_c,
-            self._hist,
-        )  # sensor_frame's state and parameters
+        self.geo = r["geo"][0]
+        self.geo[:] = home_frame(*home)
+        self._gps_out = r["gps_out"][0]
         self.gps_failed = False  # fix loss on command
         self.outages = tuple(config.gps_outages)
         self.eph = math.hypot(g.offset_h, g.wander_h, g.noise_h) * math.sqrt(2.0)
         self.epv = math.hypot(g.offset_v, g.wander_v, g.noise_v)
+        r["eph"], r["epv"] = self.eph, self.epv
 
     # --- the stream of standard normals -------------------------------------------------------------
     def _refill(self) -> None:
@@ -496,11 +493,15 @@ class Sensors:
         self.rng.standard_normal(out=buf[rest:])
         st[CN.cursor] = 0
 
+    def refill_if_low(self) -> None:
+        """Refill the stream when the next frame's draws might run past it (:func:`needs_refill`)."""
+        if self._st[CN.cursor] > self._st[CN.low]:
+            self._refill()
+
     def _take(self, n: int) -> np.ndarray:
         """The next ``n`` standard normals of the stream (a copy)."""
+        self.refill_if_low()
         st = self._st
-        if st[CN.cursor] > self._low:
-            self._refill()
         k = int(st[CN.cursor])
         st[CN.cursor] = k + n
         return self._stream[k : k + n].copy()
@@ -524,12 +525,8 @@ class Sensors:
         """The HIL_SENSOR readings (``values``, 13) of a frame with model state ``x`` and outputs
         ``y``; ``record``: the truth recorded for the GPS first (as :meth:`record_truth`);
         ``mag``, ``baro``: those sensors are due (else their last readings stay)."""
-        if self._st[CN.cursor] > self._low:
-            self._refill()
-        sensor_frame(
-            x, y, sensor_bias, v_ned, self._st, self._stream, self._noise, self.imu_bias, self._imu_c,
-            self._mag_c, self._baro_c, self._hist, record, mag, baro, self.values,
-        )  # fmt: skip
+        self.refill_if_low()
+        sensor_frame(x, y, sensor_bias, v_ned, self.buf, self._st, record, mag, baro)
         return self.values
 
     def frame_message(
@@ -551,24 +548,18 @@ class Sensors:
     ) -> int:
         """:meth:`frame` and its HIL_SENSOR (``messages.hil_sensor_frame``) into ``buf`` in one compiled
         call; returns the frame's length."""
-        if self._st[CN.cursor] > self._low:
-            self._refill()
+        self.refill_if_low()
         return sensor_message(
-            x, y, sensor_bias, v_ned, self._st, self._stream, self._noise, self.buf, record, mag, baro,
-            buf, time_usec, fields, seq, sysid, compid, scratch,
+            x, y, sensor_bias, v_ned, self.buf, self._st, record, mag, baro, buf, 0, time_usec, fields, seq,
+            sysid, compid, scratch,
         )  # fmt: skip
 
     # --- GPS ------------------------------------------------------------------------------------
-    @property
-    def _hist_n(self) -> int:
-        return int(self._st[CN.truth])
-
-    def record_truth(self, pos_ned: np.ndarray, vel_ned: tuple[float, float, float]) -> None:
+    def record_truth(self, pos_ned: np.ndarray, vel_ned: tuple[float, float, float] | np.ndarray) -> None:
         """Remember this frame's true position and velocity for the GPS delay line."""
-        i = self._hist_n % self._hist.shape[0]
-        self._hist[i, :3] = pos_ned
-        self._hist[i, 3:] = vel_ned
-        self._st[CN.truth] += 1
+        record_truth(
+            self.buf, self._st, np.asarray(pos_ned, dtype=np.float64), np.asarray(vel_ned, dtype=np.float64)
+        )
 
     def fix_lost(self, t: float) -> bool:
         if self.gps_failed:
@@ -577,14 +568,13 @@ class Sensors:
 
     def sample_gps(self, t_us: int) -> GpsFix:
         """The GPS report due at ``t_us``: the position ``latency_s`` old, with offset, wander and noise."""
-        if self._st[CN.cursor] > self._low:
-            self._refill()
-        o = self._gps_out
-        gps_sample(
-            self._hist, self._st, self._stream, self.gps_delay, self.period_us, t_us, self._gps_c,
-            self.gps_wander, self.geo, o,
-        )  # fmt: skip
-        meas_us, lat, lon, alt, vn, ve, vd = o.tolist()
+        self.refill_if_low()
+        gps_sample(self.buf, self._st, t_us)
+        return self.last_fix(t_us)
+
+    def last_fix(self, t_us: int) -> GpsFix:
+        """The report :func:`gps_sample` left in ``gps_out``, due at ``t_us`` (fix or not)."""
+        meas_us, lat, lon, alt, vn, ve, vd = self._gps_out.tolist()
         lost = self.fix_lost(t_us * 1e-6)
         return GpsFix(
             time_usec=int(meas_us),

@@ -1,43 +1,44 @@
-"""The lockstep I/O loop of ``heli-sitl sim``: TCP, MAVLink frames, pacing, recording.
+"""``heli-sitl sim``: one simulated vehicle served in lockstep to one client at a time.
 
-The protocol is documented in docs/sim.md. This module only moves messages: the physics is in
-:mod:`vehicle_sim`, the sensor models in :mod:`sensors`, the zenoh publication in :mod:`zenoh_pub`.
+The server composes the pieces (docs/sim.md, "Layout"): a :class:`transport.Listener` hands it a
+client's stream; the frame's work is one compiled call (:mod:`frame`: actuators -> physics ->
+sensors -> messages -> recorders); the loops here only move the frame's bytes, keep the clock
+(:mod:`lockstep`), and do what needs Python when the frame asks for it: commands (:mod:`commands`),
+the STATUSTEXT of events, faults (:mod:`faults`), the recorders' files (:mod:`recorders`). It holds
+no rule and no model of its own.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import math
 import signal
-import socket
 import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, TextIO
+from typing import Any, Protocol, TextIO
 
 import numpy as np
 
 from heli_sitl.effects import EffectSet
-from heli_sitl.mavlink import codecs
 from heli_sitl.mavlink import dialect as D
 from heli_sitl.mavlink.dialect import mavlink
 from heli_sitl.mavlink.framing import pack
-from heli_sitl.mavlink.stream import decode_frame, scan
-from heli_sitl.mavlink.tlog import TlogWriter
-from heli_sitl.model import state as S
-from heli_sitl.model.frames import euler_to_quat, geodetic_to_ned, home_frame, ned_to_geodetic
+from heli_sitl.mavlink.stream import decode_frame
+from heli_sitl.model.frames import geodetic_to_ned, ned_to_geodetic
 from heli_sitl.model.params import Vehicle
-from heli_sitl.recording import from_model, write_csv
-from heli_sitl.sim import actuators, lockstep, messages
+from heli_sitl.sim import actuators
+from heli_sitl.sim import frame as FR
+from heli_sitl.sim.commands import Commands
 from heli_sitl.sim.faults import FaultSet
+from heli_sitl.sim.lockstep import Pacer
+from heli_sitl.sim.recorders import CsvRecorder, TlogRecorder, ZenohRecorder, hz_interval
 from heli_sitl.sim.scenario import Scenario
 from heli_sitl.sim.sensors import GpsFix, Sensors
-from heli_sitl.sim.transport import kernel_timeout
-from heli_sitl.sim.vehicle_sim import Effect, VehicleSim
+from heli_sitl.sim.transport import Listener
+from heli_sitl.sim.vehicle_sim import VI, Effect, VehicleSim
 
-DEFAULT_STATE_INTERVAL_US = 20000  # HIL_STATE_QUATERNION when asked with interval 0: 50 Hz
-LISTEN_BACKLOG = 64  # connections the kernel queues before the SITL accepts (a connect storm)
+STAT_NAMES = FR.STAT_NAMES
 
 
 @dataclass
@@ -50,6 +51,7 @@ class ServerOptions:
     speed: float | None = None  # None: as fast as possible
     resend_s: float = 0.2  # wall-clock wait before the pending HIL_SENSOR is sent again
     duration_s: float | None = None  # stop after this much simulated time
+    wait_first_answer: bool = False  # no freewheeling: time waits for the client's first answer too
     tlog: Path | None = None
     tlog_truth_hz: float = 50.0  # HIL_STATE_QUATERNION written to the tlog at least this often
     csv: Path | None = None
@@ -65,30 +67,20 @@ class ServerOptions:
     announce: Any = None  # called with each event dict (listening, client, lockstep, disconnect)
 
 
-STAT_NAMES = (
-    "frames_sent", "lockstep_steps", "freewheel_steps", "resends", "stale_answers", "clamped",
-    "nonfinite", "bad_data", "ignored_messages", "commands", "connections", "disconnects",
-    "send_failures", "touchdowns", "hard_landings", "gps_fix_losses", "diverged",
-)  # fmt: skip
+class Link(Protocol):
+    """A client's byte stream as the loops use it (:class:`transport.Stream`)."""
 
+    peer: str
 
-_FAILURE_UNITS = {
-    mavlink.FAILURE_UNIT_SENSOR_GYRO: "gyro",
-    mavlink.FAILURE_UNIT_SENSOR_ACCEL: "accel",
-    mavlink.FAILURE_UNIT_SENSOR_MAG: "mag",
-    mavlink.FAILURE_UNIT_SENSOR_BARO: "baro",
-    mavlink.FAILURE_UNIT_SENSOR_GPS: "gps",
-}
-_FAILURE_TYPES = {
-    mavlink.FAILURE_TYPE_OK: None,
-    mavlink.FAILURE_TYPE_OFF: "off",
-    mavlink.FAILURE_TYPE_STUCK: "stuck",
-    mavlink.FAILURE_TYPE_WRONG: "wrong",
-}
+    def set_timeout(self, seconds: float) -> None: ...
+    def recv_into(self, buf: memoryview) -> int: ...
+    def recv_ready(self, buf: memoryview, wait: float) -> int: ...
+    def send(self, data: memoryview | bytes) -> bool: ...
+    def close(self) -> None: ...
 
 
 class SitlServer:
-    """One simulated vehicle served over TCP in lockstep with one autopilot client at a time."""
+    """One simulated vehicle served in lockstep with one client at a time."""
 
     def __init__(
         self,
@@ -111,67 +103,67 @@ class SitlServer:
         self.sensors = Sensors(scenario.sensors, self.period_us, scenario.home, sens_rng)
         self.home = scenario.home
         self.faults = FaultSet(scenario.faults)
-        self.mav = D.link(options.sysid, options.compid)
-        self.stats: dict[str, int] = dict.fromkeys(STAT_NAMES, 0)
-        sc = scenario.sensors
-        self._mag_us = round(1e6 / sc.mag.rate_hz)
-        self._baro_us = round(1e6 / sc.baro.rate_hz)
-        self._gps_us: int | None = round(1e6 / sc.gps.rate_hz)
-        self._state_us: int | None = None  # HIL_STATE_QUATERNION off until asked
-        self._log_truth_us = round(1e6 / options.tlog_truth_hz) if options.tlog_truth_hz > 0 else None
-        self._zenoh_state_us = round(1e6 / options.state_rate_hz) if options.state_rate_hz > 0 else None
-        self._next: dict[str, int] = dict.fromkeys(
-            ("mag", "baro", "gps", "hb", "rpm", "state", "log", "z"), 0
-        )
-        self._next_sim_us = 0
-        # inputs as received (after clamping), rotor run after the armed gate
-        self.u = self.sim.u  # the servo inputs the vehicle holds
-        self.cmd = np.zeros(1, dtype=actuators.ACTUATOR_STATE)  # run command and armed flag held
-        self._controls = np.zeros(16)  # the last HIL_ACTUATOR_CONTROLS' controls
-        self.lockstep = False  # becomes True at the first HIL_ACTUATOR_CONTROLS
-        self.last_answered_us = -1
-        self.pending: bytes = b""  # the last HIL_SENSOR sent
-        self.sock: socket.socket | None = None
-        self.listener: socket.socket | None = None
-        self.port = options.port
+        self.frame = FR.Frame(self.sim, self.sensors, options.sysid, options.compid)
+        self.mav = D.link(options.sysid, options.compid)  # the decoder of commands, message constructors
+        self.sender = self.frame.sender  # packs with the frame's sequence number
+        self.stats = self.frame.stats  # counters by name (a record of STAT_NAMES)
+        self._vint = self.sim.ibuf
+        self.listener = Listener(options.host, options.port, options.unix_path)
+        self.link: Link | None = None
+        self.lockstep = False  # becomes True at the first answer
+        self.pacer = Pacer(options.speed, self.period_us)
         self._stop = False
         self.stopped_by: int | None = None  # the signal that ended run_server
-        self._gps_was_lost = False
+        self._end_frame = (
+            round(options.duration_s * 1e6) // self.period_us if options.duration_s is not None else None
+        )
+        self._end_us = round(options.duration_s * 1e6) if options.duration_s is not None else None
         self._last_gps_fix = True
-        self._out = np.zeros(128, dtype=np.uint8)  # the HIL_SENSOR frame being built
-        self._f32 = np.zeros(1, dtype=np.float32)  # scratch of the float32 packing
-        self._frames = np.zeros((64, 2), dtype=np.int64)  # frames found in the received bytes
-        self._rest = b""  # received bytes of a frame not yet complete
-        self._geo = home_frame(*scenario.home)
-        self._extra: list[bytes] = []  # event messages for the next frame
-        self._frame_bufs: list[bytes] = []
-        # lockstep real-time factor: simulated and wall time spent in lockstep
-        self._rtf_sim_us = 0
-        self._rtf_wall = 0.0
-        self._pace_wall = 0.0
-        self._pace_us = 0
+        self._touchdown: Any = None  # the touchdown of Python's physics (effects), for its event
         self._cpu_lockstep = -1.0  # process CPU time when lockstep began
+        self._cpu_end = -1.0  # and when the loops ended
         self._report_wall = 0.0
-        # recording
-        self.tlog = TlogWriter(options.tlog, int(time.time() * 1e6)) if options.tlog else None
-        self._csv_rows: list[np.ndarray] = []
+        # the message rates (the scheduler)
+        sc = scenario.sensors
+        sched = self.frame.schedule
+        sched.start("heartbeat", 1_000_000)
+        sched.start("gps", round(1e6 / sc.gps.rate_hz))
+        sched.start("rpm", 100_000)
+        sched.start("state", None)  # HIL_STATE_QUATERNION off until asked
+        sched.start("state_log", hz_interval(options.tlog_truth_hz) if options.tlog else None)
+        sched.start("mag", round(1e6 / sc.mag.rate_hz))
+        sched.start("baro", round(1e6 / sc.baro.rate_hz))
+        sched.start("zenoh_state", hz_interval(options.state_rate_hz) if options.zenoh else None)
+        sched.start("zenoh_sim", 1_000_000 if options.zenoh else None)
+        self.commands = Commands(
+            options.sysid, self.period_us, sched, self.faults, self.sensors,
+            lambda text: self._statustext(text, mavlink.MAV_SEVERITY_WARNING),
+        )  # fmt: skip
+        # the recorders
+        f = self.frame
+        self.tlog = (
+            TlogRecorder(options.tlog, int(time.time() * 1e6), f.tlog_ring, f.tlog_state)
+            if options.tlog
+            else None
+        )
         if self.tlog is not None:  # the NED origin, for readers of the log (recording.read_tlog)
             lat, lon, alt = scenario.home
             origin = self.mav.gps_global_origin_encode(
                 round(lat * 1e7), round(lon * 1e7), round(alt * 1000), 0
             )
-            self.tlog.write(0, pack(self.mav, origin))
+            self.tlog.write(0, pack(self.sender, origin))
+        self.csv = (
+            CsvRecorder(options.csv, options.csv_every, f.csv_rows, f.csv_state) if options.csv else None
+        )
         self.zenoh = None
         if options.zenoh:
-            from heli_sitl.sim.zenoh_pub import LOOPBACK_ANY, ZenohPublisher, default_endpoint
-
-            listen = options.zenoh_listen or [default_endpoint(options.zenoh_instance)]
-            fallback = None if options.zenoh_listen else [LOOPBACK_ANY]
-            self.zenoh = ZenohPublisher(
-                options.zenoh_connect, listen, log=log, scout=options.zenoh_scout, fallback_listen=fallback
-            )
-        _warm_up()  # the compiled frame code loaded before the first frame
-        self._frame_now()  # the frame at t = 0, ready to send
+            self.zenoh = ZenohRecorder(
+                options.vehicle_id, self.home, float(vehicle["Omega_mr"]), f.zenoh_ring, f.zenoh_state,
+                options.zenoh_connect, options.zenoh_listen, options.zenoh_instance, options.zenoh_scout, log,
+            )  # fmt: skip
+        self._set_hooks()
+        self._run(0, FR.MESSAGES)  # the frame at t = 0, ready to send
+        self.frame.unsend()  # (sent when a client connects)
 
     # --- public ----------------------------------------------------------------------------------
     def stop(self) -> None:
@@ -179,16 +171,33 @@ class SitlServer:
         self._stop = True
 
     @property
+    def port(self) -> int:
+        return self.listener.port
+
+    @property
+    def address(self) -> str:
+        """Where the SITL listens: ``HOST:PORT`` or ``unix:PATH``."""
+        return self.listener.address
+
+    @property
     def rtf(self) -> float:
         """Achieved real-time factor while in lockstep (simulated / wall time)."""
-        return self._rtf_sim_us * 1e-6 / self._rtf_wall if self._rtf_wall > 0 else 0.0
+        wall = self.pacer.lockstep_wall
+        return self.stat("lockstep_steps") * self.period_us * 1e-6 / wall if wall > 0 else 0.0
+
+    def stat(self, name: str) -> int:
+        return int(self.stats[name][0])
+
+    def count(self, name: str, n: int = 1) -> None:
+        self.stats[name] += n
 
     def summary(self) -> dict[str, Any]:
         d: dict[str, Any] = {"sim_time_s": round(self.sim.t_us * 1e-6, 6), "rtf": round(self.rtf, 2)}
-        d.update(self.stats)
-        if self._cpu_lockstep >= 0 and self.stats["lockstep_steps"]:
-            cpu = time.process_time() - self._cpu_lockstep
-            d["cpu_us_per_step"] = round(cpu / self.stats["lockstep_steps"] * 1e6, 1)
+        d.update({k: self.stat(k) for k in STAT_NAMES})
+        steps = self.stat("lockstep_steps")
+        if self._cpu_lockstep >= 0 and steps:
+            end = self._cpu_end if self._cpu_end >= 0 else time.process_time()
+            d["cpu_us_per_step"] = round((end - self._cpu_lockstep) / steps * 1e6, 1)
         if self.zenoh is not None:
             d["zenoh_published"] = self.zenoh.published
             d["zenoh_dropped"] = self.zenoh.dropped
@@ -196,31 +205,11 @@ class SitlServer:
 
     def bind(self) -> int:
         """Open the listening socket; returns the port (0 on a Unix-domain socket)."""
-        path = self.options.unix_path
-        if path is not None:
-            if path.is_socket():  # left by a run that was killed
-                path.unlink()
-            ls = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
-            ls.bind(str(path))
-            self.port = 0
-        else:
-            ls = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-            ls.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-            ls.bind((self.options.host, self.options.port))
-            self.port = ls.getsockname()[1]
-        ls.listen(LISTEN_BACKLOG)
-        self.listener = ls
-        return self.port
-
-    @property
-    def address(self) -> str:
-        """Where the SITL listens: ``HOST:PORT`` or ``unix:PATH``."""
-        path = self.options.unix_path
-        return f"unix:{path}" if path is not None else f"{self.options.host}:{self.port}"
+        return self.listener.bind()
 
     def serve(self) -> dict[str, Any]:
         """Run until stopped or the duration is flown; returns the summary."""
-        if self.listener is None:
+        if self.listener.sock is None:
             self.bind()
         self._say(
             f"listening on {self.address} (vehicle id {self.options.vehicle_id}, "
@@ -233,17 +222,44 @@ class SitlServer:
         )  # fmt: skip
         try:
             while not self._done():
-                if self.sock is None:
+                if self.link is None:
                     self._wait_for_client()
-                elif self.lockstep:
+                elif self.lockstep or self.options.wait_first_answer:
                     self._lockstep_loop()
                 else:
                     self._freewheel_loop()
         finally:
+            self._cpu_end = time.process_time()
             self._close()
         s = self.summary()
         self._say(f"simulated {s['sim_time_s']:.3f} s, real-time factor {s['rtf']:.1f}x in lockstep")
         return s
+
+    def attach(self, link: Link) -> None:
+        """Serve the client on ``link`` (a new client replaces the connected one); the pending
+        frame is sent to it at once (frozen time resumes here)."""
+        if self.link is not None:
+            self._say("a new client replaces the connected one")
+            self._detach()
+        link.set_timeout(self.options.resend_s)
+        self.link = link
+        self.count("connections")
+        self.sender.seq = 0
+        self.frame.drop_received()  # a fresh stream
+        self._say(f"client connected from {link.peer}" if link.peer else "client connected")
+        self._announce("client", connections=self.stat("connections"))
+        self.pacer.anchor(self.sim.t_us)
+        self._send_logged(self.frame.sent_frame())
+
+    def feed(self) -> None:
+        """Read what the attached client sent (all of it; an in-process client, :class:`MemoryLink`)
+        and answer it as the lockstep loop does."""
+        link = self.link
+        while link is not None and self.link is link:
+            n = link.recv_into(self.frame.receive_view())
+            if n <= 0:
+                return
+            self._received(self.frame.run(n, FR.RX))
 
     # --- connection handling -----------------------------------------------------------------------
     def _say(self, text: str) -> None:
@@ -254,122 +270,75 @@ class SitlServer:
             self.options.announce({"event": event, "t": self.sim.t_us * 1e-6, **fields})
 
     def _done(self) -> bool:
-        d = self.options.duration_s
-        return self._stop or (d is not None and self.sim.t_us >= round(d * 1e6))
+        return self._stop or (self._end_frame is not None and self._vint[VI.frame] >= self._end_frame)
 
     def _wait_for_client(self) -> None:
-        assert self.listener is not None
-        self.listener.settimeout(0.5)
-        try:
-            conn, addr = self.listener.accept()
-        except TimeoutError:
+        link = self.listener.accept(wait=0.5)
+        if link is None:
             self._publish_sim()
             return
-        except OSError:
-            if self._stop:
-                return
-            raise
-        self._attach(conn, addr)
-
-    def _attach(self, conn: socket.socket, addr: Any) -> None:
-        if self.sock is not None:
-            self._say("a new client replaces the connected one")
-            self._detach()
-        if conn.family == socket.AF_INET:
-            conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-        conn.settimeout(self.options.resend_s)
-        self.sock = conn
-        self.stats["connections"] += 1
-        self.mav.seq = 0
-        self._rest = b""  # a fresh stream
-        self._say(f"client connected from {addr[0]}:{addr[1]}" if addr else "client connected")
-        self._announce("client", connections=self.stats["connections"])
-        self._pace_wall, self._pace_us = time.perf_counter(), self.sim.t_us
-        self._send(self._frame_bufs)  # the pending frame at once (frozen time resumes here)
+        self.attach(link)
 
     def _detach(self) -> None:
-        if self.sock is not None:
-            try:
-                self.sock.close()
-            except OSError:
-                pass
-            self.sock = None
+        if self.link is not None:
+            self.link.close()
+            self.link = None
 
     def _check_new_client(self) -> None:
         """Accept a waiting connection without blocking (a restarted autopilot replaces the old)."""
-        assert self.listener is not None
-        self.listener.setblocking(False)
-        try:
-            conn, addr = self.listener.accept()
-        except (BlockingIOError, InterruptedError):
-            return
-        finally:
-            self.listener.setblocking(True)
-        self._attach(conn, addr)
+        link = self.listener.accept()
+        if link is not None:
+            self.attach(link)
+
+    def _lost_client(self) -> None:
+        self.count("disconnects")
+        self._say(f"client disconnected at t = {self.sim.t_us * 1e-6:.3f} s; vehicle frozen")
+        self._announce("disconnect", disconnects=self.stat("disconnects"))
+        self._detach()
+        self.frame.drop_received()
+        self._publish_sim()
 
     def _close(self) -> None:
+        self.frame.commit()
         self._detach()
-        if self.listener is not None:
-            self.listener.close()
-            self.listener = None
-            path = self.options.unix_path
-            if path is not None and path.is_socket():
-                path.unlink()
+        self.listener.close()
         if self.tlog is not None:
             self.tlog.close()
-        if self.options.csv is not None:
-            self._write_csv()
+        if self.csv is not None:
+            n = self.csv.close()
+            self._say(f"wrote {n} rows of ground truth to {self.csv.path}")
         if self.zenoh is not None:
             self._publish_sim()
             self.zenoh.close()
 
     # --- the loops ---------------------------------------------------------------------------------
-    def _recv(self) -> bytes | None:
-        """Bytes from the client; b"" on timeout, None when the client is gone."""
-        assert self.sock is not None
-        try:
-            data = self.sock.recv(65536)
-        except (TimeoutError, BlockingIOError):  # a Python or a kernel timeout
-            return b""
-        except OSError:
-            data = b""
-            self._lost_client()
-            return None
-        if not data:
-            self._lost_client()
-            return None
-        return data
-
-    def _lost_client(self) -> None:
-        self.stats["disconnects"] += 1
-        self._say(f"client disconnected at t = {self.sim.t_us * 1e-6:.3f} s; vehicle frozen")
-        self._announce("disconnect", disconnects=self.stats["disconnects"])
-        self._detach()
-        self._publish_sim()
-
     def _lockstep_loop(self) -> None:
         """Advance one period per answer to the pending frame; re-send the frame on a silent client."""
-        sock = self.sock
-        assert sock is not None
-        kernel_timeout(sock, self.options.resend_s)
+        link = self.link
+        assert link is not None
+        frame, pacer = self.frame, self.pacer
+        recv, run = link.recv_into, frame.run
         checks = 0
         t_wall = time.perf_counter()
-        while self.sock is sock and not self._done():
-            data = self._recv()
-            now = time.perf_counter()
-            if data is None:
+        while self.link is link and not self._done():
+            n = recv(frame.receive_view())
+            if n < 0:
+                self._lost_client()
                 break
-            if not data:
-                self._rtf_wall += now - t_wall
+            if n == 0:  # nothing within the re-send wait: the pending frame again
+                now = time.perf_counter()
+                pacer.lockstep_wall += now - t_wall
                 t_wall = now
-                self.stats["resends"] += 1
-                self._send([self.pending])
+                self.count("resends")
+                self._send_logged(frame.pending())
                 self._check_new_client()
                 self._progress()
                 continue
-            self._handle(data)
+            code = run(n, FR.RX)
+            if code != FR.DONE:
+                self._received(code)
             now = time.perf_counter()
-            self._rtf_wall += now - t_wall
+            pacer.lockstep_wall += now - t_wall
             t_wall = now
             checks += 1
             if checks >= 256:
@@ -379,28 +348,73 @@ class SitlServer:
 
     def _freewheel_loop(self) -> None:
         """Frames flow at the pace of the clock until the first actuator message arrives."""
-        sock = self.sock
-        assert sock is not None
-        speed = self.options.speed or 1.0
-        while self.sock is sock and not self.lockstep and not self._done():
-            due = self._pace_wall + (self.sim.t_us + self.period_us - self._pace_us) * 1e-6 / speed
-            wait = due - time.perf_counter()
-            # behind the clock (a busy machine), the socket is still read before the next frame:
+        link = self.link
+        assert link is not None
+        frame, pacer = self.frame, self.pacer
+        while self.link is link and not self.lockstep and not self._done():
+            wait = pacer.due(self.sim.t_us + self.period_us) - time.perf_counter()
+            # behind the clock (a busy machine), the link is still read before the next frame:
             # else a client's answers would never be seen and the SITL would freewheel for ever
-            sock.settimeout(wait if wait > 0 else 0.0)
-            data = self._recv()
-            if data is None:
+            n = link.recv_ready(frame.receive_view(), wait)
+            if n < 0:
+                self._lost_client()
                 return
-            if data:
-                self._handle(data)
+            if n > 0:
+                self._received(frame.run(n, FR.RX))
                 continue
-            if self.lockstep:
-                return
-            self._advance()
-            self.stats["freewheel_steps"] += 1
-            sock.settimeout(self.options.resend_s)
-            self._send(self._frame_bufs)
+            self._received(self._run(0, FR.PHYSICS))
+            self.count("freewheel_steps")
             self._progress()
+
+    def _received(self, code: int) -> None:
+        """Finish what :meth:`Frame.run` began: send each frame built, until the received bytes are
+        read (or the client is gone)."""
+        while code != FR.DONE:
+            if code & 0xFF == FR.STEPPED:
+                if not self._stepped(code) or not code & FR.MORE:
+                    return
+                code = self.frame.run(0, FR.RX)
+            else:
+                code = self._hook(code)
+                if self.link is None:  # a send failed: the rest of what it sent is dropped
+                    return
+
+    def _run(self, received: int, entry: int) -> int:
+        """:meth:`Frame.run` and its hooks until it is done or a frame is built."""
+        code = self.frame.run(received, entry)
+        while code & 0xFF not in (FR.DONE, FR.STEPPED):
+            code = self._hook(code)
+        return code
+
+    def _stepped(self, code: int) -> bool:
+        """A frame was built: paced, sent; False when the client is gone."""
+        t_us = self.sim.t_us
+        if code & FR.FIRST_ANSWER:
+            self._begin_lockstep(t_us - self.period_us)
+        if self.lockstep:  # (freewheeling is paced by its loop)
+            self.pacer.wait(t_us)
+        if code & FR.CSV_FULL and self.csv is not None:
+            self.csv.take_chunk()
+        if code & FR.ZENOH_SIM:
+            self._publish_sim()
+        link = self.link
+        if link is None:  # a frame built while no client (the start): sent when one connects
+            self.frame.unsend()
+            return False
+        if not link.send(self.frame.sent_frame()):  # a client that does not read, or is gone
+            self.frame.unsend()
+            self.count("send_failures")
+            self._lost_client()
+            return False
+        return True
+
+    def _begin_lockstep(self, t_us: int) -> None:
+        self.lockstep = True
+        self._cpu_lockstep = time.process_time()
+        self.pacer.anchor(t_us)
+        self._say(f"lockstep from t = {t_us * 1e-6:.3f} s")
+        if self.options.announce is not None:
+            self.options.announce({"event": "lockstep", "t": t_us * 1e-6})
 
     def _progress(self) -> None:
         r = self.options.report_s
@@ -409,248 +423,142 @@ class SitlServer:
             if self._report_wall > 0:
                 self._say(f"t = {self.sim.t_us * 1e-6:.1f} s, real-time factor {self.rtf:.1f}x")
             self._report_wall = now
-        if self.zenoh is not None and self.sock is None:
+        if self.zenoh is not None and self.link is None:
             self._publish_sim()
 
-    # --- incoming messages -------------------------------------------------------------------------
-    def _handle(self, data: bytes) -> None:
-        """The frames in the received bytes, in order (``mavlink.stream.scan``); a frame cut at the
-        end waits for the rest."""
-        buf = self._rest + data if self._rest else data
-        arr = np.frombuffer(buf, dtype=np.uint8)
-        frames = self._frames
-        i = 0
-        while True:
-            count, i, bad = scan(arr, i, len(buf), D.CRC_EXTRAS, frames)
-            self.stats["bad_data"] += bad
-            for k in range(count):
-                s, n = int(frames[k, 0]), int(frames[k, 1])
-                mid = (arr[s + 7] | arr[s + 8] << 8 | arr[s + 9] << 16) if arr[s] == 0xFD else arr[s + 5]
-                if mid == D.MSG_HIL_ACTUATOR_CONTROLS and arr[s] == 0xFD:
-                    self._on_actuator(arr, s, buf[s : s + n])
-                elif mid == D.MSG_COMMAND_LONG:
-                    msg = decode_frame(self.mav, buf[s : s + n])
-                    if msg is None:
-                        self.stats["bad_data"] += 1
-                    else:
-                        self._on_command(msg)
-                else:
-                    self.stats["ignored_messages"] += 1
-                if self.sock is None:
-                    self._rest = b""
-                    return
-            if count < frames.shape[0]:
-                break
-        self._rest = buf[i:] if i < len(buf) else b""
-
-    def _on_actuator(self, arr: np.ndarray, start: int, frame: bytes) -> None:
-        """A HIL_ACTUATOR_CONTROLS frame: the lockstep rule, then the actuator rules, then a step."""
+    def _send_logged(self, data: memoryview | bytes) -> bool:
+        """Send ``data`` (whole frames) outside the frame's path, logged and counted."""
+        link = self.link
+        if link is None:
+            return False
+        if not link.send(data):
+            self.count("send_failures")
+            self._lost_client()
+            return False
+        self.count("frames_sent")
         if self.tlog is not None:
-            self.tlog.write(self.sim.t_us, frame)
-        t, _, mode = codecs.hil_actuator_controls_unpack(arr, start, self._controls, self._f32)
-        if lockstep.is_stale(t, self.sim.t_us, self.period_us):
-            self.stats["stale_answers"] += 1
-            return
-        actuators.apply_controls(self._controls, mode, self.u, self.cmd)
-        c = self.cmd[0]
-        self.stats["nonfinite"] += int(c["nonfinite"])
-        self.stats["clamped"] += int(c["clamped"])
-        self._step()
+            self.tlog.write(self.sim.t_us, bytes(data))
+        return True
 
-    def _step(self) -> None:
-        """Answered: advance one period and send the next frame (lockstep begins at the first)."""
-        if not self.lockstep:
-            self.lockstep = True
-            self._cpu_lockstep = time.process_time()
-            self._pace_wall, self._pace_us = time.perf_counter(), self.sim.t_us
-            self._say(f"lockstep from t = {self.sim.t_us * 1e-6:.3f} s")
-            self._announce("lockstep")
-        self.last_answered_us = self.sim.t_us
-        self.stats["lockstep_steps"] += 1
-        self._pace()
-        self._advance()
-        self._send(self._frame_bufs)
+    # --- what the frame asks of Python ---------------------------------------------------------------
+    def _hook(self, code: int) -> int:
+        """Do the Python part the frame stopped for; returns the code of its resumption."""
+        f, sim = self.frame, self.sim
+        if code == FR.COMMAND:
+            msg = decode_frame(self.mav, f.received(f["cmd_off"], f["cmd_len"]))
+            if msg is None:
+                self.count("bad_data")
+            else:
+                self._on_command(msg)
+                if self.link is None:  # its acknowledgement could not be sent: the client is gone
+                    return FR.DONE
+        elif code == FR.PREP_WIND:
+            sim.prepare_wind(f["wind_code"])
+        elif code == FR.REFILL:
+            self.sensors.refill_if_low()
+        elif code == FR.PHYSICS_HOOK:
+            sim.run = bool(actuators.rotor_run(f.cmd))
+            self._touchdown = sim.advance()
+        elif code == FR.EVENTS:
+            self._events(f["event"])
+        elif code == FR.GPS_HOOK:
+            self._gps_report()
+        elif code == FR.SENSOR_HOOK:
+            self._faulty_readings()
+        elif code == FR.TLOG_FULL:
+            assert self.tlog is not None
+            self.tlog.flush()
+        else:  # pragma: no cover - run_frame and this module are edited together
+            raise RuntimeError(f"frame code {code}")
+        return f.run(0, FR.RESUME)
 
-    def _on_command(self, msg: Any) -> None:
-        if self.tlog is not None:
-            self.tlog.write(self.sim.t_us, msg.get_msgbuf())
-        if msg.target_system not in (0, self.options.sysid):
-            self.stats["ignored_messages"] += 1
-            return
-        self.stats["commands"] += 1
-        cmd = msg.command
-        result = mavlink.MAV_RESULT_UNSUPPORTED
-        if cmd == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
-            result = self._set_interval(msg.param1, msg.param2)
-        elif cmd == mavlink.MAV_CMD_INJECT_FAILURE:
-            result = self._inject_failure(msg.param1, msg.param2)
-        ack = self.mav.command_ack_encode(cmd, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
-        self._send([pack(self.mav, ack)])
-
-    def _inject_failure(self, unit_id: float, type_id: float) -> int:
-        """MAV_CMD_INJECT_FAILURE: OK, OFF, STUCK and WRONG of the five sensor units."""
-        unit = _FAILURE_UNITS.get(int(unit_id)) if math.isfinite(unit_id) else None
-        if unit is None or not math.isfinite(type_id) or int(type_id) not in _FAILURE_TYPES:
-            return mavlink.MAV_RESULT_UNSUPPORTED
-        kind = _FAILURE_TYPES[int(type_id)]
-        if unit == "gps" and kind in (None, "off"):  # the receiver's own fix loss
-            self.sensors.gps_failed = kind == "off"
-            self.faults.command(unit, None, self.sim.t)
-        else:
-            self.faults.command(unit, kind, self.sim.t)
-        text = f"fault injected: {unit} {kind}" if kind else f"fault cleared: {unit}"
-        self._statustext(text, mavlink.MAV_SEVERITY_WARNING)
-        return mavlink.MAV_RESULT_ACCEPTED
-
-    def _set_interval(self, msg_id: float, interval_us: float) -> int:
-        if not (math.isfinite(msg_id) and math.isfinite(interval_us)):
-            return mavlink.MAV_RESULT_DENIED
-        mid = int(msg_id)
-        if interval_us < 0:
-            value: int | None = None
-        elif interval_us == 0:
-            value = DEFAULT_STATE_INTERVAL_US if mid == D.MSG_HIL_STATE_QUATERNION else 200000
-        else:
-            value = max(1, round(interval_us / self.period_us)) * self.period_us
-        if mid not in (D.MSG_HIL_STATE_QUATERNION, D.MSG_HIL_GPS):
-            return mavlink.MAV_RESULT_DENIED
-        # from the next frame on, on whole multiples of the interval
-        first = self.sim.t_us + self.period_us
-        if value is not None:
-            first = -(-first // value) * value
-        if mid == D.MSG_HIL_STATE_QUATERNION:
-            self._state_us = value
-            self._next["state"] = first
-        else:
-            self._gps_us = value
-            self._next["gps"] = first
-        return mavlink.MAV_RESULT_ACCEPTED
-
-    # --- stepping ------------------------------------------------------------------------------------
-    def _pace(self) -> None:
-        """Hold simulated time to ``speed`` times the wall clock (no-op at --speed max)."""
-        speed = self.options.speed
-        if speed is None:
-            return
-        due = self._pace_wall + (self.sim.t_us + self.period_us - self._pace_us) * 1e-6 / speed
-        now = time.perf_counter()
-        if due > now:
-            time.sleep(due - now)
-        elif now - due > 0.02:  # behind (a slow client, a stall): re-anchor instead of racing to catch up
-            self._pace_wall, self._pace_us = now, self.sim.t_us
-
-    def _advance(self) -> None:
-        sim = self.sim
-        sim.run = bool(actuators.rotor_run(self.cmd))  # sim.u is self.u: the inputs are held as received
-        recording = self.options.csv is not None and (sim.frame % self.options.csv_every) == 0
-        if recording:
-            x_prev, t_prev = sim.x.copy(), sim.t_us
-        diverged = sim.diverged
-        event = sim.advance()
-        if sim.diverged != diverged:
-            self.stats["diverged"] += 1
+    def _events(self, ev: int) -> None:
+        """The period's events as STATUSTEXT (this frame's, before its HEARTBEAT)."""
+        if ev & FR.EV_DIVERGED:
+            self.count("diverged")
             self._statustext("model out of its domain: vehicle stopped", mavlink.MAV_SEVERITY_CRITICAL)
-        if recording:
-            self._csv_rows.append(
-                np.concatenate([[t_prev * 1e-6], self.u, x_prev, sim.out_start[S.O_A_X : S.O_A_Z + 1]])
-            )
-        if event is not None:
-            self.stats["touchdowns"] += 1
-            hard = " (hard landing)" if event.hard else ""
-            text = f"touchdown at {event.sink_rate:.2f} m/s{hard}"
-            if event.hard:
-                self.stats["hard_landings"] += 1
-            self._statustext(text, mavlink.MAV_SEVERITY_WARNING if event.hard else mavlink.MAV_SEVERITY_INFO)
-        self._rtf_sim_us += self.period_us if self.lockstep else 0
-        self._frame_now()
+        if ev & FR.EV_TOUCHDOWN:
+            event = self._touchdown if self._touchdown is not None else self.sim.touchdown()
+            self._touchdown = None
+            if event is not None:
+                self.count("touchdowns")
+                hard = " (hard landing)" if event.hard else ""
+                if event.hard:
+                    self.count("hard_landings")
+                severity = mavlink.MAV_SEVERITY_WARNING if event.hard else mavlink.MAV_SEVERITY_INFO
+                self._statustext(f"touchdown at {event.sink_rate:.2f} m/s{hard}", severity)
 
     def _statustext(self, text: str, severity: int) -> None:
+        """A STATUSTEXT in the next frame built (and a console line)."""
         self._say(f"t = {self.sim.t_us * 1e-6:.3f} s: {text}")
-        self._extra.append(pack(self.mav, self.mav.statustext_encode(severity, text[:50].encode())))
+        self.frame.add_extra(pack(self.sender, self.mav.statustext_encode(severity, text[:50].encode())))
 
-    # --- the outgoing frame --------------------------------------------------------------------------
-    def _frame_now(self) -> None:
-        """Build the messages of the current frame into ``_frame_bufs`` (HIL_SENSOR last)."""
-        sim, sens, mav = self.sim, self.sensors, self.mav
-        t_us = sim.t_us
-        x = sim.x
-        nxt = self._next
-        bufs = self._extra
-        self._extra = []
-        gps_due = self._gps_us is not None and t_us >= nxt["gps"]
-        if gps_due:  # the truth recorded before the GPS reads its delay line (else in sens.frame)
-            sens.record_truth(x[0:3], sim.v_ned_now)
-        if t_us >= nxt["hb"]:
-            nxt["hb"] += 1000000
-            bufs.append(
-                pack(
-                    mav,
-                    mav.heartbeat_encode(
-                        mavlink.MAV_TYPE_HELICOPTER,
-                        mavlink.MAV_AUTOPILOT_INVALID,
-                        0,
-                        0,
-                        mavlink.MAV_STATE_ACTIVE,
-                    ),
-                )
-            )
-        if gps_due:
-            nxt["gps"] = (
-                t_us + self._gps_us if nxt["gps"] + self._gps_us <= t_us else nxt["gps"] + self._gps_us
-            )
-            bufs.append(self._gps_message(t_us))
-        if t_us >= nxt["rpm"]:
-            nxt["rpm"] += 100000
-            rpm = sim.omega * sim.vehicle["Omega_mr"] * (30.0 / math.pi)
-            n = messages.raw_rpm_frame(self._out, 0, rpm, mav.seq, mav.srcSystem, mav.srcComponent, self._f32)
-            mav.seq = (mav.seq + 1) & 0xFF
-            bufs.append(self._out[:n].tobytes())
-        state_link = self._state_us is not None and t_us >= nxt["state"]
-        state_log = self.tlog is not None and self._log_truth_us is not None and t_us >= nxt["log"]
-        if state_link or state_log:
-            buf = self._state_message(t_us)
-            if state_link:
-                nxt["state"] += self._state_us  # type: ignore[operator]
-                if nxt["state"] <= t_us:
-                    nxt["state"] = t_us + self._state_us  # type: ignore[operator]
-                bufs.append(buf)
-            elif self.tlog is not None:
-                self.tlog.write(t_us, buf)
-            if state_log:
-                nxt["log"] += self._log_truth_us  # type: ignore[operator]
-        flags = D.ACCEL_BITS | D.GYRO_BITS
-        mag = t_us >= nxt["mag"]
-        if mag:
-            nxt["mag"] += self._mag_us
-            flags |= D.MAG_BITS
-        baro = t_us >= nxt["baro"]
-        if baro:
-            nxt["baro"] += self._baro_us
-            flags |= D.BARO_BITS
+    def _set_hooks(self) -> None:
+        """Which parts of the frame need Python now: the readings and the GPS while faults act, the
+        GPS during outages or a fix loss, the physics of effect objects."""
+        s = self.sensors
+        hooks = FR.HOOK_SENSORS if self.faults.any else 0
+        if self.faults.any or s.outages or s.gps_failed or not self._last_gps_fix:
+            hooks |= FR.HOOK_GPS
+        if not self.sim.fast:
+            hooks |= FR.HOOK_PHYSICS
+        self.frame["hooks"] = hooks
+
+    def _on_command(self, msg: Any) -> None:
+        t_us = self.sim.t_us
+        if self.tlog is not None:
+            self.tlog.write(t_us, msg.get_msgbuf())
+        if not self.commands.for_us(msg):
+            self.count("ignored_messages")
+            return
+        self.count("commands")
+        result = self.commands.handle(msg, t_us)
+        self._set_hooks()
+        ack = self.mav.command_ack_encode(
+            msg.command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()
+        )
+        self._send_logged(pack(self.sender, ack))
+
+    def _gps_report(self) -> None:
+        """The GPS report of this frame (sampled by the frame) as the receiver delivers it: its fix
+        (outages, a commanded loss) and faults; a fix lost or regained is said in the next frame."""
+        t_us = self.sim.t_us
+        fix = self.sensors.last_fix(t_us)
         if self.faults.any:
-            values = sens.frame(x, sim.out, sim.sensor_bias, sim.v_ned_now, not gps_due, mag, baro)
-            self.pending = self._faulty_sensor(sim.t, t_us, tuple(values.tolist()), flags)
-        else:
-            n = sens.frame_message(
-                x, sim.out, sim.sensor_bias, sim.v_ned_now, not gps_due, mag, baro, self._out, t_us, flags,
-                mav.seq, mav.srcSystem, mav.srcComponent, self._f32,
-            )  # fmt: skip
-            mav.seq = (mav.seq + 1) & 0xFF
-            self.pending = self._out[:n].tobytes()
-        bufs.append(self.pending)
-        self._frame_bufs = bufs
-        if self.zenoh is not None:
-            zn = self._zenoh_state_us
-            if zn is not None and t_us >= nxt["z"]:
-                nxt["z"] += zn
-                self._publish_state(t_us, sim.v_ned())
-            if t_us % 1000000 == 0:
-                self._publish_sim()
+            fix = self._faulty_gps(t_us, fix)
+        if fix.fix != self._last_gps_fix:
+            self._last_gps_fix = fix.fix
+            if not fix.fix:
+                self.count("gps_fix_losses")
+            self._statustext(
+                "GPS fix lost" if not fix.fix else "GPS fix regained", mavlink.MAV_SEVERITY_WARNING
+            )
+            self._set_hooks()
+        g = self.frame.gps
+        vn, ve, vd = fix.vel_ned
+        g[:] = (
+            fix.time_usec, float(fix.fix), fix.lat_deg, fix.lon_deg, fix.alt_m, fix.eph_m, fix.epv_m,
+            vn, ve, vd, fix.satellites,
+        )  # fmt: skip
 
-    def _faulty_sensor(self, t: float, t_us: int, values: tuple, flags: int) -> bytes:
-        """HIL_SENSOR of the readings ``values`` as the faulty units deliver them at ``t`` [s]."""
-        values, flags = self._faulty(t, values, flags)
-        return codecs.pack_hil_sensor(self.mav, t_us, values, flags)
+    def _faulty_gps(self, t_us: int, fix: GpsFix) -> GpsFix:
+        """The GPS report as a faulty receiver delivers it (position and velocity in NED)."""
+        if not fix.fix:
+            return fix
+        n, e, d = geodetic_to_ned(fix.lat_deg, fix.lon_deg, fix.alt_m, *self.home)
+        out = self.faults.apply("gps", t_us * 1e-6, (n, e, d, *fix.vel_ned))
+        if out is None:  # off: no fix
+            return dataclasses.replace(fix, fix=False, satellites=2)
+        lat, lon, alt = ned_to_geodetic(out[0], out[1], out[2], *self.home)
+        return dataclasses.replace(fix, lat_deg=lat, lon_deg=lon, alt_m=alt, vel_ned=tuple(out[3:6]))
+
+    def _faulty_readings(self) -> None:
+        """The HIL_SENSOR readings of this frame as the faulty units deliver them."""
+        f = self.frame
+        values = self.sensors.values
+        out, flags = self._faulty(self.sim.t, tuple(values.tolist()), f["sensor_flags"])
+        values[:] = out
+        f["sensor_flags"] = flags
 
     def _faulty(self, t: float, values: tuple, flags: int) -> tuple[tuple, int]:
         """The HIL_SENSOR values and flags as the faulty units deliver them at ``t``."""
@@ -673,146 +581,33 @@ class SitlServer:
         b = baro or (values[9], values[11], values[12])
         return (*a, *g, *m, b[0], 0.0, b[1], b[2]), flags
 
-    def _send(self, bufs: list[bytes]) -> None:
-        sock = self.sock
-        if sock is None:
-            return
-        data = b"".join(bufs)
-        try:
-            sock.sendall(data)
-        except OSError:  # timeout (a client that does not read) or a broken connection
-            self.stats["send_failures"] += 1
-            self._lost_client()
-            return
-        self.stats["frames_sent"] += 1
-        if self.tlog is not None:
-            t = self.sim.t_us
-            for b in bufs:
-                self.tlog.write(t, b)
-
-    def _gps_message(self, t_us: int) -> bytes:
-        fix = self.sensors.sample_gps(t_us)
-        if self.faults.any:
-            fix = self._faulty_gps(t_us, fix)
-        if fix.fix != self._last_gps_fix:
-            self._last_gps_fix = fix.fix
-            if not fix.fix:
-                self.stats["gps_fix_losses"] += 1
-            self._statustext(
-                "GPS fix lost" if not fix.fix else "GPS fix regained", mavlink.MAV_SEVERITY_WARNING
-            )
-        vn, ve, vd = fix.vel_ned
-        mav = self.mav
-        n = messages.hil_gps_frame(
-            self._out, 0, fix.time_usec, fix.fix, fix.lat_deg, fix.lon_deg, fix.alt_m, fix.eph_m,
-            fix.epv_m, vn, ve, vd, fix.satellites, mav.seq, mav.srcSystem, mav.srcComponent,
-        )  # fmt: skip
-        mav.seq = (mav.seq + 1) & 0xFF
-        return self._out[:n].tobytes()
-
-    def _faulty_gps(self, t_us: int, fix: GpsFix) -> GpsFix:
-        """The GPS report as a faulty receiver delivers it (position and velocity in NED)."""
-        if not fix.fix:
-            return fix
-        n, e, d = geodetic_to_ned(fix.lat_deg, fix.lon_deg, fix.alt_m, *self.home)
-        out = self.faults.apply("gps", t_us * 1e-6, (n, e, d, *fix.vel_ned))
-        if out is None:  # off: no fix
-            return dataclasses.replace(fix, fix=False, satellites=2)
-        lat, lon, alt = ned_to_geodetic(out[0], out[1], out[2], *self.home)
-        return dataclasses.replace(fix, lat_deg=lat, lon_deg=lon, alt_m=alt, vel_ned=tuple(out[3:6]))
-
-    def _state_message(self, t_us: int) -> bytes:
-        """HIL_STATE_QUATERNION of the true state now (position geodetic, velocity NED, body rates)."""
-        sim, mav = self.sim, self.mav
-        n = messages.hil_state_quaternion_frame(
-            self._out, 0, t_us, sim.x, sim.v_ned_now, sim.e, sim.accel, self._geo, mav.seq,
-            mav.srcSystem, mav.srcComponent, self._f32,
-        )  # fmt: skip
-        mav.seq = (mav.seq + 1) & 0xFF
-        return self._out[:n].tobytes()
-
-    # --- zenoh -----------------------------------------------------------------------------------------
-    def _publish_state(self, t_us: int, v_ned: tuple[float, float, float]) -> None:
-        assert self.zenoh is not None
-        sim = self.sim
-        snap = (
-            t_us, sim.x.copy(), self.u.copy(), sim.omega, sim.e[S.WIND_N : S.WIND_D + 1].copy(),
-            sim.on_ground, sim.accel.copy(), v_ned, bool(actuators.rotor_run(self.cmd)),
-            bool(self.cmd[0]["armed"]),
-        )  # fmt: skip
-        home, omega_nom = self.home, float(sim.vehicle["Omega_mr"])
-        self.zenoh.offer(
-            f"heli_sitl/{self.options.vehicle_id}/state", lambda: state_json(snap, home, omega_nom)
-        )
-
+    # --- zenoh ---------------------------------------------------------------------------------------
     def _publish_sim(self) -> None:
         if self.zenoh is None:
             return
         d = self.summary()
+        s = self.sensors
+        lost = s.fix_lost(self.sim.t)
         d.update(
             time_usec=self.sim.t_us,
-            connected=self.sock is not None,
+            connected=self.link is not None,
             lockstep=self.lockstep,
             speed=self.options.speed or "max",
             seed=self.seed,
             sensors={
                 "imu_rate_hz": 1e6 / self.period_us,
-                "gps_fix": not self.sensors.fix_lost(self.sim.t),
-                "gps_satellites": 0
-                if self.sensors.fix_lost(self.sim.t)
-                else self.scenario.sensors.gps.satellites,
-                "gps_failed_by_command": self.sensors.gps_failed,
-                "accel_bias": [float(v) for v in self.sensors.imu_bias[:3]],
-                "gyro_bias": [float(v) for v in self.sensors.imu_bias[3:]],
-                "baro_drift_hpa": self.sensors.baro_drift,
+                "gps_fix": not lost,
+                "gps_satellites": 0 if lost else self.scenario.sensors.gps.satellites,
+                "gps_failed_by_command": s.gps_failed,
+                "accel_bias": [float(v) for v in s.imu_bias[:3]],
+                "gyro_bias": [float(v) for v in s.imu_bias[3:]],
+                "baro_drift_hpa": s.baro_drift,
             },
             touchdowns=[
                 {"t": e.t, "sink_rate": e.sink_rate, "hard": e.hard} for e in self.sim.touchdowns[-10:]
             ],
         )
-        self.zenoh.offer(f"heli_sitl/{self.options.vehicle_id}/sim", lambda: d)
-
-    # --- CSV -------------------------------------------------------------------------------------------
-    def _write_csv(self) -> None:
-        assert self.options.csv is not None
-        rows = np.array(self._csv_rows) if self._csv_rows else np.zeros((0, 1 + 4 + S.N_STATES + 3))
-        rec = from_model(rows[:, 0], rows[:, 1:5], rows[:, 5 : 5 + S.N_STATES], rows[:, 5 + S.N_STATES :])
-        write_csv(rec, self.options.csv)
-        self._say(f"wrote {len(rec)} rows of ground truth to {self.options.csv}")
-
-
-def state_json(
-    snap: tuple[Any, ...], home: tuple[float, float, float], omega_nominal: float
-) -> dict[str, Any]:
-    """The JSON of ``heli_sitl/<id>/state`` from a snapshot (built off the lockstep path)."""
-    t_us, x, u, omega, wind, on_ground, accel, v_ned, run, armed = snap
-    xs = x.tolist()
-    lat, lon, alt = ned_to_geodetic(xs[S.X_N], xs[S.Y_N], xs[S.Z_N], *home)
-    q = euler_to_quat(xs[S.PHI], xs[S.THETA], xs[S.PSI]).tolist()
-    ui = u.tolist()
-    return {
-        "time_usec": int(t_us),
-        "t": t_us * 1e-6,
-        "ned": xs[S.X_N : S.Z_N + 1],
-        "lat": lat,
-        "lon": lon,
-        "alt": alt,
-        "height": -xs[S.Z_N],
-        "vel_body": xs[S.U : S.W + 1],
-        "vel_ned": list(v_ned),
-        "quat": q,
-        "euler": xs[S.PHI : S.PSI + 1],
-        "rates": xs[S.P : S.R + 1],
-        "flapping": xs[S.A_S : S.B_S + 1],
-        "inputs": dict(zip(S.INPUT_NAMES, ui, strict=True)),
-        "rotor_run": bool(run),
-        "armed": bool(armed),
-        "omega_ratio": float(omega),
-        "omega_mr": float(omega) * omega_nominal,
-        "wind_ned": wind.tolist(),
-        "accel": accel.tolist(),
-        "on_ground": bool(on_ground),
-    }
+        self.zenoh.publish_sim(d)
 
 
 def run_server(server: SitlServer) -> dict[str, Any]:
@@ -828,24 +623,3 @@ def run_server(server: SitlServer) -> dict[str, Any]:
     finally:
         for s, h in old.items():
             signal.signal(s, h)
-
-
-def _warm_up() -> None:
-    """Load the compiled code of the per-frame kernels now (from numba's cache, else compiling),
-    so that the first frames of a run are not held up by it: a stall there lets a freewheeling
-    server run ahead of its client's first answer."""
-    buf, f32 = np.zeros(128, dtype=np.uint8), np.zeros(1, dtype=np.float32)
-    cmd, c = np.zeros(1, dtype=actuators.ACTUATOR_STATE), np.zeros(16)
-    received = np.frombuffer(bytes(128), dtype=np.uint8)  # received bytes: a read-only array
-    scan(received, 0, 0, D.CRC_EXTRAS, np.zeros((1, 2), dtype=np.int64))
-    codecs.hil_actuator_controls_unpack(received, 0, c, f32)
-    lockstep.is_stale(0, 0, 4000)
-    actuators.apply_controls(c, 0, np.zeros(4), cmd)
-    actuators.rotor_run(cmd)
-    messages.hil_sensor_frame(buf, 0, 0, np.zeros(13), 0, 0, 1, 1, f32)
-    z3 = np.zeros(3)
-    messages.hil_state_quaternion_frame(
-        buf, 0, 0, np.zeros(S.N_STATES), z3, np.zeros(S.N_EXT), z3, np.ones(5), 0, 1, 1, f32
-    )
-    messages.hil_gps_frame(buf, 0, 0, True, 0.0, 0.0, 0.0, 1.0, 1.0, 0.0, 0.0, 0.0, 10, 0, 1, 1)
-    messages.raw_rpm_frame(buf, 0, 0.0, 0, 1, 1, f32)

@@ -24,9 +24,10 @@ from heli_sitl.compiled import kernel
 from heli_sitl.effects import EffectSet
 from heli_sitl.effects.augmented import NZ, aug_derivatives, initial_effect_states
 from heli_sitl.effects.augmented import WORK_LEN as AUG_WORK_LEN
+from heli_sitl.effects.layout import N_BIAS, N_Q
 from heli_sitl.model import state as S
 from heli_sitl.model.frames import body_to_ned
-from heli_sitl.model.params import Vehicle
+from heli_sitl.model.params import N_PARAMS, Vehicle
 from heli_sitl.sim import ground, rotor
 from heli_sitl.sim.environment import DRYDEN, DRYDEN_OK, WIND, Wind, WindConfig, wind_airspeed, wind_step_buf
 from heli_sitl.sim.layout import Record
@@ -184,49 +185,47 @@ def step_vehicle(
     return code
 
 
-# the vehicle's numbers the compiled period reads and writes: the rotor speed ratio and its gain and
-# loss per period (rotor.RotorConfig.steps), the skids' height, the exogenous vector e, the outputs
-# at the start and at the end of the last period, the NED velocity now, step_vehicle's scratch
+# the vehicle's numbers the compiled period reads and writes, one record: the rotor speed ratio and its
+# gain and loss per period (rotor.RotorConfig.steps), the skids' height, the hard-landing sink rate,
+# the period [s], the sink rate of the last touchdown, the exogenous vector e, the outputs at the
+# start and at the end of the last period, the NED velocity now, step_vehicle's scratch, the state
+# z (model then effect states), the held inputs u, the parameters p, the effects' q, the ground's
+# vector, the sensor_bias effect's offsets, the wind's and the Dryden filters' records
 VEHICLE = Record(
-    "Vehicle", omega=1, gain=1, loss=1, skid_height=1, e=S.N_EXT, out_start=S.N_OUT, out=S.N_OUT,
-    v_ned=3, work=(WORK_ROWS, WORK_COLS),
+    "Vehicle", omega=1, gain=1, loss=1, skid_height=1, hard_landing=1, dt=1, sink=1, e=S.N_EXT,
+    out_start=S.N_OUT, out=S.N_OUT, v_ned=3, work=(WORK_ROWS, WORK_COLS), z=NZ, u=S.N_INPUTS,
+    p=N_PARAMS, q=N_Q, gp=ground.GP_SIZE, bias=N_BIAS, wind=WIND.size, dryden=DRYDEN.size,
 )  # fmt: skip
-V = VEHICLE.offsets
+# and its whole numbers: the frame count (time is frame * period), the contact points touching now
+# and after the period before, the times the model left its domain, whether the last period ended in
+# a touchdown, the RK4 substeps, whether there is turbulence, the period [us]
+VEHICLE_INTS = Record(
+    "VehicleInts", np.int64, frame=1, touching=1, was_touching=1, diverged=1, touchdown=1, substeps=1,
+    turbulence=1, period_us=1,
+)  # fmt: skip
+V, VI = VEHICLE.offsets, VEHICLE_INTS.offsets
+N_WIND, N_DRYDEN = WIND.size, DRYDEN.size
 WD = WIND.offsets
 
 
 @kernel
-def period_step(
-    z: np.ndarray,
-    u: np.ndarray,
-    run: bool,
-    buf: np.ndarray,
-    p: np.ndarray,
-    q: np.ndarray,
-    gp: np.ndarray,
-    dt: float,
-    substeps: int,
-    turbulence: bool,
-    dbuf: np.ndarray,
-    d_noise: np.ndarray,
-    d_st: np.ndarray,
-    d_V_min: float,
-    wbuf: np.ndarray,
-) -> int:
-    """One period of :meth:`VehicleSim.advance` without effects, compiled: the rotor speed ratio
-    spooled (``rotor.spool``), the wind stepped at the height of the skids above the ground and
-    the airspeed of the last NED velocity (``environment.wind_step``, if ``turbulence``), both
-    into ``e``, then :func:`step_vehicle` with the cyclic authority omega^2.
+def period_step(buf: np.ndarray, ibuf: np.ndarray, run: bool) -> int:
+    """One period without effects, compiled: the rotor speed ratio spooled (``rotor.spool``), the
+    wind stepped at the height of the skids above the ground and the airspeed of the last NED
+    velocity (``environment.wind_step``, with turbulence), both into ``e``, then
+    :func:`step_vehicle` with the cyclic authority omega^2.
 
-    ``buf`` is ``VehicleSim.buf`` (a ``VEHICLE`` record), ``dbuf``, ``d_noise``, ``d_st`` the Dryden
-    filters' arrays, ``wbuf`` the wind's (a ``WIND`` record). Returns the code of
-    :func:`step_vehicle`, or a negative Dryden code (-1 discretize, -2 noise) before anything is
-    changed.
+    ``buf``, ``ibuf``: a ``VEHICLE`` and a ``VEHICLE_INTS`` record (``VehicleSim.buf``, ``.ibuf``).
+    Returns the code of :func:`step_vehicle`, or a negative Dryden code (-1 discretize, -2 noise)
+    before anything is changed.
     """
+    z = buf[V.z : V.z + NZ]
     e = buf[V.e : V.e + S.N_EXT]
     v_ned = buf[V.v_ned : V.v_ned + 3]
-    if turbulence:
-        code = wind_step_buf(dbuf, d_noise, d_st, d_V_min, wbuf, -z[S.Z_N] - buf[V.skid_height], v_ned)
+    if ibuf[VI.turbulence]:
+        wbuf = buf[V.wind : V.wind + N_WIND]
+        dbuf = buf[V.dryden : V.dryden + N_DRYDEN]
+        code = wind_step_buf(dbuf, wbuf, -z[S.Z_N] - buf[V.skid_height], v_ned)
         if code != DRYDEN_OK:
             return -code
         e[S.WIND_N] = wbuf[WD.value]
@@ -238,19 +237,46 @@ def period_step(
     work = buf[V.work : V.work + WORK_ROWS * WORK_COLS].reshape((WORK_ROWS, WORK_COLS))
     return step_vehicle(
         z,
-        u,
+        buf[V.u : V.u + S.N_INPUTS],
         rotor.cyclic_authority(omega),
-        p,
+        buf[V.p : V.p + N_PARAMS],
         e,
-        q,
-        gp,
-        dt,
-        substeps,
+        buf[V.q : V.q + N_Q],
+        buf[V.gp : V.gp + ground.GP_SIZE],
+        buf[V.dt],
+        ibuf[VI.substeps],
         buf[V.out_start : V.out_start + S.N_OUT],
         buf[V.out : V.out + S.N_OUT],
         work,
         v_ned,
     )
+
+
+@kernel
+def after_period(buf: np.ndarray, ibuf: np.ndarray, code: int, sink: float) -> None:
+    """The bookkeeping of a period that ended with :func:`step_vehicle`'s ``code``: the contact
+    points touching, the domain count, the frame count, and a touchdown (contact after none:
+    ``touchdown`` set, its sink rate ``sink`` [m/s, the NED down velocity before the period])."""
+    ibuf[VI.touching] = code % 1000
+    if code >= 1000:
+        ibuf[VI.diverged] += 1
+    ibuf[VI.frame] += 1
+    touching = ibuf[VI.touching] > 0
+    ibuf[VI.touchdown] = touching and not ibuf[VI.was_touching]
+    if ibuf[VI.touchdown]:
+        buf[V.sink] = sink
+    ibuf[VI.was_touching] = touching
+
+
+@kernel
+def advance_fast(buf: np.ndarray, ibuf: np.ndarray, run: bool) -> int:
+    """:func:`period_step` then :func:`after_period`: one period of the vehicle without effects.
+    Returns the code of :func:`period_step` (negative: nothing done, the Dryden filters first)."""
+    sink = buf[V.v_ned + 2]
+    code = period_step(buf, ibuf, run)
+    if code >= 0:
+        after_period(buf, ibuf, code, sink)
+    return code
 
 
 @dataclass
@@ -284,7 +310,9 @@ class PhysicsConfig:
 class VehicleSim:
     """The simulated vehicle: state, held inputs, rotor speed, wind, ground contact; no I/O.
 
-    Time is kept as an integer frame count; ``t_us`` is ``frame * period_us``.
+    Its numbers are one ``VEHICLE`` record (``buf``) and one ``VEHICLE_INTS`` record (``ibuf``),
+    read by name in Python (``rec``, ``irec``) and by offset in the compiled period. Time is kept
+    as an integer frame count; ``t_us`` is ``frame * period_us``.
     """
 
     def __init__(
@@ -297,21 +325,33 @@ class VehicleSim:
     ) -> None:
         self.vehicle = vehicle
         self.config = config
-        self.p = vehicle.p
-        self.gp = config.skids.vector()
+        self.rec = VEHICLE.new()  # read by name; the arrays below are views of it
+        self.buf = VEHICLE.flat(self.rec)  # the same memory as the compiled period reads it
+        self.irec = VEHICLE_INTS.new()
+        self.ibuf = VEHICLE_INTS.flat(self.irec)
+        r, ir = self.rec, self.irec
+        self.p = r["p"][0]
+        self.p[:] = vehicle.p
+        self.gp = r["gp"][0]
+        self.gp[:] = config.skids.vector()
         self.dt = config.period_us * 1e-6
+        r["dt"] = self.dt
         self.substeps = int(config.substeps)
+        ir["substeps"] = self.substeps
+        ir["period_us"] = config.period_us
         self.effects = list(effects)
-        self.wind = Wind(config.wind, self.dt, rng)
-        self.frame = 0
+        self.wind = Wind(config.wind, self.dt, rng, mem=r["wind"][0], dryden_mem=r["dryden"][0])
+        ir["turbulence"] = self.wind.dryden is not None
         m, g = vehicle["m"], vehicle["g"]
         # optional physics of the vehicle file (none: the paper's model exactly)
         self.effect_set = effect_set if effect_set is not None else EffectSet()
         self._runtime = self.effect_set.runtime(vehicle, self.dt)
-        self.q = self._runtime.vec.q
-        self.sensor_bias = self._runtime.vec.bias  # the sensor_bias effect's offsets (Runtime.measure)
+        self.q = r["q"][0]
+        self.q[:] = self._runtime.vec.q
+        self.sensor_bias = r["bias"][0]  # the sensor_bias effect's offsets (Runtime.measure)
+        self.sensor_bias[:] = self._runtime.vec.bias
         self._delays = bool(np.any(self._runtime.vec.delay > 0.0))
-        self.z = np.zeros(NZ)  # model state then effect states
+        self.z = r["z"][0]  # model state then effect states
         self.x = self.z[: S.N_STATES]  # the model state (a view of z)
         self.x[:] = S.state_from(
             x_n=config.start.north,
@@ -319,14 +359,12 @@ class VehicleSim:
             z_n=config.skids.rest_height(m, g),
             psi=config.start.heading,
         )
-        self.u = np.zeros(S.N_INPUTS)  # servo commands as received
+        self.u = r["u"][0]  # servo commands as received
         self.run = False  # rotor run command (after the armed gate)
         rc = config.rotor
-        self.rec = VEHICLE.new()  # read by name; the arrays below are views of it
-        self.buf = VEHICLE.flat(self.rec)  # the same memory as the compiled period reads it
-        r = self.rec
         r["gain"], r["loss"] = rc.steps(self.dt)
         r["skid_height"] = config.skids.height
+        r["hard_landing"] = config.skids.hard_landing_speed
         self.e = r["e"][0]
         self.e[:] = S.ext_neutral()
         self.e[S.OMEGA_RATIO] = 0.0
@@ -337,34 +375,18 @@ class VehicleSim:
         self.z[S.N_STATES :] = initial_effect_states(self.x, self.u, self.p, self.e, self.q)
         if self._delays:
             self._runtime.reset(self.x, self.u, self.e)
-        self.touching = 0
         self.touchdowns: list[Touchdown] = []
-        self.diverged = 0  # times the model left its domain and the vehicle was stopped
         # the resting state: the outputs at rest (accelerometer -g), contact established
-        self.touching = advance_period(
+        ir["touching"] = advance_period(
             self.z.copy(), self.u, self.p, self.e, self.q, self.gp, 0.0, 1, self.out_start, self.out,
             self._work,
         )  # fmt: skip
-        self._was_touching = self.touching > 0
+        ir["was_touching"] = ir["touching"] > 0
         self.v_ned_now = r["v_ned"][0]  # NED velocity of the CG now [m/s]
-        self._fast = not self.effects and not self._delays
-        d, w = self.wind.dryden, self.wind
-        dryden = (
-            (d.buf, d._noise, d._st, d.V_min)
-            if d is not None
-            else (np.zeros(DRYDEN.size), np.zeros((1, 5)), np.zeros(1, dtype=np.int64), 1.0)
-        )
-        # period_step's arguments after (z, u, run): arrays updated in place, constants
-        self._step_args = (
-            self.buf, self.p, self.q, self.gp, self.dt, self.substeps, d is not None, *dryden, w.buf,
-        )  # fmt: skip
+        self.fast = not self.effects and not self._delays  # one compiled call a period
         # load the compiled code of advance now (on copies: nothing here changes)
-        wind_airspeed(w.steady, self.v_ned_now)
-        period_step(
-            self.z.copy(), self.u.copy(), False, self.buf.copy(), self.p, self.q, self.gp, self.dt,
-            self.substeps, d is not None, dryden[0].copy(), dryden[1].copy(), dryden[2].copy(), dryden[3],
-            w.buf.copy(),
-        )  # fmt: skip
+        wind_airspeed(self.wind.steady, self.v_ned_now)
+        advance_fast(self.buf.copy(), self.ibuf.copy(), False)
 
     @property
     def omega(self) -> float:
@@ -376,16 +398,30 @@ class VehicleSim:
         self.rec["omega"] = value
 
     @property
+    def frame(self) -> int:
+        return int(self.ibuf[VI.frame])
+
+    @property
+    def touching(self) -> int:
+        """Contact points touching the ground now."""
+        return int(self.ibuf[VI.touching])
+
+    @property
+    def diverged(self) -> int:
+        """Times the model left its domain and the vehicle was stopped."""
+        return int(self.ibuf[VI.diverged])
+
+    @property
     def t_us(self) -> int:
-        return self.frame * self.config.period_us
+        return int(self.ibuf[VI.frame]) * self.config.period_us
 
     @property
     def t(self) -> float:
-        return self.frame * self.dt
+        return int(self.ibuf[VI.frame]) * self.dt
 
     @property
     def on_ground(self) -> bool:
-        return self.touching > 0
+        return self.ibuf[VI.touching] > 0
 
     @property
     def accel(self) -> np.ndarray:
@@ -410,31 +446,30 @@ class VehicleSim:
         self.u[:] = u
         self.run = bool(run)
 
+    def prepare_wind(self, code: int) -> None:
+        """What a negative code of :func:`period_step` asked for: the Dryden filters' new
+        discretization or noise block."""
+        w = self.wind
+        height = -self.x[S.Z_N] - self.config.skids.height
+        w.dryden.prepare(code, height, wind_airspeed(w.steady, self.v_ned_now))  # type: ignore[union-attr]
+
     def advance(self) -> Touchdown | None:
         """One sensor period of physics; returns a touchdown event if one happened in it."""
-        if not self._fast:
+        if not self.fast:
             return self._advance_effects()
-        sink = self.v_ned_now[2]
-        code = period_step(self.z, self.u, self.run, *self._step_args)
+        code = advance_fast(self.buf, self.ibuf, self.run)
         while code < 0:  # the Dryden filters need a new discretization or noise block first
-            w = self.wind
-            height = -self.x[S.Z_N] - self.config.skids.height
-            w.dryden.prepare(-code, height, wind_airspeed(w.steady, self.v_ned_now))  # type: ignore[union-attr]
-            code = period_step(self.z, self.u, self.run, *self._step_args)
-        return self._after(code, sink)
+            self.prepare_wind(-code)
+            code = advance_fast(self.buf, self.ibuf, self.run)
+        return self.touchdown()
 
-    def _after(self, code: int, sink: float) -> Touchdown | None:
-        """Bookkeeping after a period: contact, the domain check, the touchdown event."""
-        self.touching = code % 1000
-        if code >= 1000:
-            self.diverged += 1
-        self.frame += 1
-        event = None
-        touching = self.touching > 0
-        if touching and not self._was_touching:
-            event = Touchdown(self.t, float(sink), bool(sink > self.config.skids.hard_landing_speed))
-            self.touchdowns.append(event)
-        self._was_touching = touching
+    def touchdown(self) -> Touchdown | None:
+        """The touchdown the last period ended in (kept in ``touchdowns``), else None."""
+        if not self.ibuf[VI.touchdown]:
+            return None
+        sink = float(self.rec["sink"][0])
+        event = Touchdown(self.t, sink, bool(sink > self.rec["hard_landing"][0]))
+        self.touchdowns.append(event)
         return event
 
     def _advance_effects(self) -> Touchdown | None:
@@ -454,12 +489,13 @@ class VehicleSim:
                 u, e = eff.apply(t, x, u, e)
             u = np.ascontiguousarray(u, dtype=np.float64)
             e = np.ascontiguousarray(e, dtype=np.float64)
-        sink = self.v_ned_now[2]
+        sink = float(self.v_ned_now[2])
         code = step_vehicle(
             self.z, u, rotor.cyclic_authority(self.omega), self.p, e, self.q, self.gp, self.dt,
             self.substeps, self.out_start, self.out, self._work, self.v_ned_now,
         )  # fmt: skip
-        event = self._after(code, sink)
+        after_period(self.buf, self.ibuf, code, sink)
+        event = self.touchdown()
         for eff in self.effects:
             eff.advance(t, self.dt, x, self._work[W_U_EFF, : S.N_INPUTS])
         return event

@@ -1,9 +1,10 @@
 """zenoh publication of the simulated state, off the lockstep path.
 
-The lockstep loop hands snapshots to :meth:`ZenohPublisher.offer`, which never blocks: a bounded
-queue feeds a background thread that formats the JSON and publishes it. A full queue drops the
-snapshot (counted). If zenoh cannot be opened or a publication fails, the publisher says so once
-and the simulation keeps flying.
+The lockstep loop hands dicts to :meth:`ZenohPublisher.offer`, which never blocks: a bounded queue
+feeds a background thread that formats the JSON and publishes it (a full queue drops it, counted);
+the thread also asks ``poll`` for more every ``poll_s`` (the SITL's snapshot ring,
+:class:`heli_sitl.sim.recorders.ZenohRecorder`). If zenoh cannot be opened or a publication fails,
+the publisher says so once and the simulation keeps flying.
 """
 
 from __future__ import annotations
@@ -55,6 +56,8 @@ class ZenohPublisher:
         log: TextIO = sys.stderr,
         scout: bool = False,
         fallback_listen: list[str] | None = None,
+        poll: Callable[[], list[tuple[str, Callable[[], dict[str, Any]]]]] | None = None,
+        poll_s: float = 0.01,
     ) -> None:
         self._q: queue.Queue[tuple[str, Callable[[], dict[str, Any]]] | None] = queue.Queue(maxsize=maxsize)
         self._connect = connect
@@ -62,6 +65,8 @@ class ZenohPublisher:
         self._fallback = fallback_listen
         self._scout = scout
         self._log = log
+        self._poll = poll
+        self._poll_s = poll_s
         self.listening: list[str] = []
         self.dropped = 0
         self.published = 0
@@ -116,21 +121,27 @@ class ZenohPublisher:
         except Exception as exc:  # any failure of the optional transport
             self._say_once(f"{type(exc).__name__}: {exc}")
         self._ready.set()
-        while True:
-            item = self._q.get()
-            if item is None:
-                break
+        done = False
+        while not done:
+            try:
+                item = self._q.get(timeout=self._poll_s) if self._poll is not None else self._q.get()
+            except queue.Empty:
+                item = ()
+            done = item is None
+            items = [item] if item else []
+            if self._poll is not None:
+                items += self._poll()
             if session is None:
                 continue
-            key, build = item
-            try:
-                pub = publishers.get(key)
-                if pub is None:
-                    pub = publishers[key] = session.declare_publisher(key)
-                pub.put(json.dumps(build(), separators=(",", ":")).encode())
-                self.published += 1
-            except Exception as exc:
-                self._say_once(f"{type(exc).__name__}: {exc}")
+            for key, build in items:
+                try:
+                    pub = publishers.get(key)
+                    if pub is None:
+                        pub = publishers[key] = session.declare_publisher(key)
+                    pub.put(json.dumps(build(), separators=(",", ":")).encode())
+                    self.published += 1
+                except Exception as exc:
+                    self._say_once(f"{type(exc).__name__}: {exc}")
         if session is not None:
             try:
                 for pub in publishers.values():

@@ -253,23 +253,22 @@ def test_same_seed_same_flight_other_seed_other_noise(tmp_path):
     scen.write_text('[wind]\nspeed = 3.0\nfrom_deg = 45.0\n[turbulence]\nintensity = "moderate"\n' + RUNUP_1S)
 
     def fly(seed: int) -> list[tuple]:
-        # a start that freewheeled (a busy machine delayed the first answer past a frame) starts the
-        # flight from another frame: such a start is flown again, up to four times
-        for _ in range(4):
-            p = start_sitl("--speed", "max", "--no-zenoh", "--scenario", str(scen), "--seed", str(seed))
-            try:
-                c = SimClient(port=p.port)
-                c.command_long(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, MSG_HIL_STATE_QUATERNION, 4000)
-                frames = _answer(c, 400, u=(0.02, -0.01, FLAT, 0.0), run=True)
-                frames += _answer(c, 200, u=(0.02, -0.01, -0.35, 0.05), run=True)  # lifts off
-                c.close()
-                summary = p.stop()
-            finally:
-                p.kill()
-            if summary["freewheel_steps"] == 0:
-                break
-        else:
-            pytest.fail(f"every start freewheeled: {summary}")
+        # no freewheeling start and no re-sends: the frames are a function of the seed and the
+        # answers alone, however long the client (on a busy machine) takes to answer
+        p = start_sitl(
+            "--speed", "max", "--no-zenoh", "--no-freewheel", "--resend", "30", "--scenario", str(scen),
+            "--seed", str(seed),
+        )  # fmt: skip
+        try:
+            c = SimClient(port=p.port)
+            c.command_long(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, MSG_HIL_STATE_QUATERNION, 4000)
+            frames = _answer(c, 400, u=(0.02, -0.01, FLAT, 0.0), run=True)
+            frames += _answer(c, 200, u=(0.02, -0.01, -0.35, 0.05), run=True)  # lifts off
+            c.close()
+            summary = p.stop()
+        finally:
+            p.kill()
+        assert summary["freewheel_steps"] == 0 and summary["lockstep_steps"] == 600, summary
         out = []
         for o, hs in frames:
             out.append((hs.time_usec, hs.xacc, hs.ygyro, hs.abs_pressure, hs.xmag))

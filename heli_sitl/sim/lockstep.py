@@ -7,7 +7,7 @@ freewheeling) is stale: counted, not applied, time does not advance. Any other `
 (the pending frame's, 0, or a time the SITL never sent) answers the pending frame.
 
 Before a client's first answer the SITL freewheels (PX4's convention: its clock starts from the
-frames) unless it was told to wait for the answer (:attr:`Pacer.wait_first`). ``--speed K`` holds
+frames) unless it was told to wait for the answer (``--no-freewheel``). ``--speed K`` holds
 simulated time to K times the wall clock (:class:`Pacer`); a client slower than that runs slower,
 and the pacing never races to catch up more than it fell behind.
 """

@@ -117,7 +117,6 @@ class SitlServer:
         self._end_frame = (
             round(options.duration_s * 1e6) // self.period_us if options.duration_s is not None else None
         )
-        self._end_us = round(options.duration_s * 1e6) if options.duration_s is not None else None
         self._last_gps_fix = True
         self._touchdown: Any = None  # the touchdown of Python's physics (effects), for its event
         self._cpu_lockstep = -1.0  # process CPU time when lockstep began

@@ -19,15 +19,18 @@ ARGS = ("--speed", "max", "--no-zenoh", "--seed", "7")
 
 
 def _lockstep_frames(link: SimLink, n: int) -> list[bytes]:
-    """Answer ``n`` HIL_SENSOR frames with fixed controls (rotor running); every frame's bytes."""
+    """Answer HIL_SENSOR frames with fixed controls (rotor running) until ``n`` frames of distinct
+    times were answered and the frame after them came (so the SITL applied the n answers; a copy it
+    re-sent while this client was descheduled is answered but not counted); every frame's bytes."""
     frames: list[bytes] = []
-    answered = 0
-    while answered < n:
+    times: set[int] = set()
+    while len(times) <= n:
         for m in link.receive(timeout=10.0):
             frames.append(m.get_msgbuf())
             if m.get_msgId() == MSG_HIL_SENSOR:
-                link.send_actuators(m.time_usec, (0.02, -0.01, FLAT, 0.05, 1.0), True, 0)
-                answered += 1
+                times.add(m.time_usec)
+                if len(times) <= n:
+                    link.send_actuators(m.time_usec, (0.02, -0.01, FLAT, 0.05, 1.0), True, 0)
     return frames
 
 

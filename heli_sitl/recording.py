@@ -123,6 +123,32 @@ class Recording:
         except KeyError:
             return False
 
+    def thinned(self, k: int) -> Recording:
+        """Every ``k``-th row of each segment: the states, accelerometer and extras as sampled at
+        those rows, the commands averaged over the ``k`` rows each new row stands for (the command
+        held over its period, as the log readers put commands on a grid)."""
+        if k <= 1:
+            return self
+        rows, spans, segs = [], [], []
+        for a, b in self.segments:
+            r = np.arange(a, b, k)
+            segs.append((sum(x.size for x in rows), sum(x.size for x in rows) + r.size))
+            rows.append(r)
+            spans.append(np.minimum(r + k, b))
+        idx, end = np.concatenate(rows), np.concatenate(spans)
+        c = np.vstack([np.zeros((1, self.inputs.shape[1])), np.cumsum(self.inputs, axis=0)])
+        inputs = (c[end] - c[idx]) / (end - idx)[:, None]
+        return Recording(
+            time=self.time[idx],
+            inputs=inputs,
+            states=self.states[idx],
+            accel=None if self.accel is None else self.accel[idx],
+            extra={name: v[idx] for name, v in self.extra.items()},
+            source=self.source,
+            segments=segs,
+            meta=dict(self.meta),
+        )
+
     def segment(self, k: int) -> Recording:
         """Segment ``k`` alone, as a recording of one segment."""
         a, b = self.segments[k]

@@ -85,6 +85,7 @@ def test_eight_states_at_50_hz_get_what_can_be_judged_and_the_list_of_what_canno
     import numpy as np
 
     from heli_sitl import cli
+    from heli_sitl.commands.diagnose_commands import answer_text
     from heli_sitl.recording import INPUT_COLUMNS, REQUIRED_STATES
 
     rec = logs.read(delay_flight.truth_csv)
@@ -105,8 +106,7 @@ def test_eight_states_at_50_hz_get_what_can_be_judged_and_the_list_of_what_canno
     assert nj["ground_effect"]["missing"] == ["z_n"]
     assert {"psi", "a_x", "a_y", "a_z"} <= set(nj["sensor_bias"]["missing"])
     assert nj["wind"]["missing"] == ["psi"]
-    # and the plain answer says it in words
-    assert cli.main(["diagnose", str(path), "--quiet"]) == 0
-    text = capsys.readouterr().out
+    # and the plain answer (the command's text form of the same result) says it in words
+    text = answer_text(out)
     assert "not recorded: x_n, y_n, z_n, psi, a_s, b_s, a_x, a_y, a_z" in text
     assert "cannot judge ground_effect" in text

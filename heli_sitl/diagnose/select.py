@@ -138,6 +138,7 @@ class Selector:
         self.stride = stride
         self.n_candidates = 1
         self.n_eff = 1.0
+        self.base_window_sse: np.ndarray | None = None  # the base model's, per window (all channels)
 
     # -- fitting ------------------------------------------------------------------------------
     def _fit(
@@ -332,14 +333,27 @@ class Selector:
                 return np.array(own)
         return self.mismatch
 
-    def _decide(self, fit: Fit, w_c: np.ndarray, w_f: np.ndarray, m_c: float, m_f: float) -> None:
+    def _decide(
+        self, fit: Fit, w_c: np.ndarray, w_f: np.ndarray, m_c: float, m_f: float, w_b: float | None = None
+    ) -> None:
+        """Pass or fail on the held-out windows: significant, at least MIN_GAIN of the current
+        model's error, and at least MIN_GAIN of the base model's (``w_b``, the same windows): a
+        candidate that takes a fifth of what the effects already found left, when that is a
+        thousandth of the mismatch, fits the numerical residue of the recording, not physics."""
         fit.t_stat, fit.p_value = paired_improvement(w_c, w_f)
         fit.gain = float(1.0 - w_f.sum() / w_c.sum())
         fit.gain_mismatch = float(1.0 - m_f / m_c) if m_c > 0 else fit.gain
+        share = float((w_c.sum() - w_f.sum()) / w_b) if w_b else fit.gain
         if fit.p_value >= ALPHA:
             fit.passed, fit.reason = False, f"held-out improvement not significant (p = {fit.p_value:.2g})"
         elif fit.gain < MIN_GAIN:
             fit.passed, fit.reason = False, f"held-out improvement {100 * fit.gain:.1f}% below 2%"
+        elif share < MIN_GAIN:
+            fit.passed = False
+            fit.reason = (
+                f"held-out improvement {100 * fit.gain:.1f}% of what the model already explains "
+                f"leaves, {100 * share:.2g}% of the base model's error: below 2%"
+            )
         else:
             fit.passed, fit.reason = True, "significant held-out improvement, identifiable"
 
@@ -368,7 +382,8 @@ class Selector:
         w_f = np.concatenate([ev.window_sse(res_a)[tw], ev.window_sse(res_b)[aw]])
         m_c = float(mc[tw].sum() + mc[aw].sum())
         m_f = float(ev.window_sse(res_a, mism)[tw].sum() + ev.window_sse(res_b, mism)[aw].sum())
-        self._decide(fit, w_c, w_f, m_c, m_f)
+        w_b = None if self.base_window_sse is None else float(self.base_window_sse.sum())
+        self._decide(fit, w_c, w_f, m_c, m_f, w_b)
         fit.fold_b = vals_b
         fit.cv_window_sse = w_f
 
@@ -393,6 +408,7 @@ def forward_select(
     selected: list[Fit] = []
     rounds: list[list[Fit]] = []
     pool = list(candidates)
+    sel.base_window_sse = sel.ev.window_sse(sel.heldout(base))  # every window: both folds judge
     for r in range(max_effects):
         bic0 = sel.current_bic(current)
         fits = []

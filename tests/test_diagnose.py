@@ -127,7 +127,8 @@ def test_two_effects_together_are_both_found(diagnosed):
 
 def test_json_layout_is_the_documented_one(diagnosed):
     out = diagnosed("actuator_delay").as_json()
-    assert list(out) == ["verdict", "mismatch", "effects", "fit", "recorded", "not_judged"]
+    assert list(out) == ["verdict", "mismatch", "effects", "fit", "recorded", "not_judged", "evidence"]
+    assert out["evidence"] == {"parameters_out_of_range": [], "replay_worse": []}
     assert out["recorded"]["missing"] == [] and out["not_judged"] == []
     m = out["mismatch"][0]
     assert list(m) == ["axis", "channels", "regime", "windows_s", "band_rad_s"]

@@ -89,26 +89,42 @@ def cmd_diagnose(args: Any) -> int:
         progress(f"writing the report to {args.report}")
         write_report(diag, args.report, name)
     if args.write_vehicle:
-        write_vehicle(diag, args.write_vehicle, name)
-        progress(f"wrote {args.write_vehicle}")
-    if args.json:
-        print(json.dumps(result, indent=1))
-    else:
-        print(result["verdict"])
-        for m in result["mismatch"]:
-            band = m["band_rad_s"]
-            band_s = f", band {band[0]:.1f}-{band[1]:.1f} rad/s" if band else ""
-            print(f"  mismatch: {m['axis']} ({', '.join(m['channels'])}), {m['regime']}{band_s}")
-        for e in result["effects"]:
-            pars = ", ".join(
-                f"{k} = {v:.4g} +- {e['uncertainty'].get(k, float('nan')):.2g}"
-                for k, v in e["parameters"].items()
-            )
-            print(f"  {e['name']}: {pars}; held-out error -{100 * e['held_out_improvement']:.0f}%")
-        if result["recorded"]["missing"]:
-            print(f"  not recorded: {', '.join(result['recorded']['missing'])}")
-        for c, frac in result["recorded"]["partial"].items():
-            print(f"  recorded in part: {c} ({100 * frac:.0f}% of the rows)")
-        for nj in result["not_judged"]:
-            print(f"  cannot judge {nj['candidate']}: {nj['reason']}")
+        if diag.described:
+            write_vehicle(diag, args.write_vehicle, name)
+            progress(f"wrote {args.write_vehicle}")
+        else:
+            progress(f"{args.write_vehicle} not written: {diag.verdict}")
+    print(json.dumps(result, indent=1) if args.json else answer_text(result))
     return 0
+
+
+def answer_text(result: dict[str, Any]) -> str:
+    """The plain answer of a diagnosis' JSON ``result``: the verdict, then one line per finding."""
+    out: list[str] = []
+    out.append(result["verdict"])
+    for m in result["mismatch"]:
+        band = m["band_rad_s"]
+        band_s = f", band {band[0]:.1f}-{band[1]:.1f} rad/s" if band else ""
+        out.append(f"  mismatch: {m['axis']} ({', '.join(m['channels'])}), {m['regime']}{band_s}")
+    for e in result["effects"]:
+        pars = ", ".join(
+            f"{k} = {v:.4g} +- {e['uncertainty'].get(k, float('nan')):.2g}"
+            for k, v in e["parameters"].items()
+        )
+        out.append(f"  {e['name']}: {pars}; held-out error -{100 * e['held_out_improvement']:.0f}%")
+    for g in result["evidence"]["parameters_out_of_range"]:
+        out.append(
+            f"  evidence: {g['parameter']} would be {g['value']:.4g} (the file's {g['file_value']:.4g}): "
+            f"{g['why']}"
+        )
+    if result["evidence"]["replay_worse"]:
+        out.append(
+            f"  the fitted model's replays are worse in: {', '.join(result['evidence']['replay_worse'])}"
+        )
+    if result["recorded"]["missing"]:
+        out.append(f"  not recorded: {', '.join(result['recorded']['missing'])}")
+    for c, frac in result["recorded"]["partial"].items():
+        out.append(f"  recorded in part: {c} ({100 * frac:.0f}% of the rows)")
+    for nj in result["not_judged"]:
+        out.append(f"  cannot judge {nj['candidate']}: {nj['reason']}")
+    return "\n".join(out)

@@ -11,7 +11,14 @@ from typing import Any
 
 import numpy as np
 
-from heli_sitl.diagnose.catalog import Candidate, NotJudged, all_candidates, judgeable
+from heli_sitl.diagnose.catalog import (
+    INPUT_GAIN_RANGE,
+    Candidate,
+    InputGainCandidate,
+    NotJudged,
+    all_candidates,
+    judgeable,
+)
 from heli_sitl.diagnose.core import ACCEL_CHANNELS, OPTIONAL_STATES, Evaluator, ModelSpec, Prepared, prepare
 from heli_sitl.diagnose.locate import Location, direct_parts, locate, relocate
 from heli_sitl.diagnose.replay import Replays, replay
@@ -21,6 +28,10 @@ from heli_sitl.model.params import Vehicle
 from heli_sitl.recording import Recording, RecordingError
 
 MIN_WINDOWS = 12
+GROSS_DRIFT = 0.35  # a parameter refit further than this from the file's value (relative) is no drift
+REPLAY_WORSE = 1.25  # a held-out replay channel whose error the fitted model makes this much worse
+NO_MODEL = "the model does not describe this vehicle: identify it first"
+MAX_RATE_HZ = 125.0  # recordings faster than this are thinned to it (see thinning)
 
 
 @dataclass
@@ -41,12 +52,39 @@ class Diagnosis:
     not_judged: list[NotJudged] = field(default_factory=list)
 
     @property
+    def out_of_range(self) -> list[dict[str, Any]]:
+        """Selected parameter refits that no drift explains (see gross_refits)."""
+        return gross_refits(self.base, self.selected)
+
+    @property
+    def described(self) -> bool:
+        """Does the base model describe the vehicle (no selected refit out of range)?"""
+        return not self.out_of_range
+
+    @property
     def found(self) -> bool:
-        return bool(self.selected)
+        return bool(self.selected) and self.described
+
+    @property
+    def verdict(self) -> str:
+        if not self.described:
+            return NO_MODEL
+        return "missing physics found" if self.found else "no missing physics found"
+
+    def evidence(self) -> dict[str, Any]:
+        """Why the verdict: the refits out of range, and the held-out replay channels the fitted
+        model makes worse by REPLAY_WORSE or more."""
+        b, a = self.before.rms(), self.after.rms()
+        worse = [
+            c
+            for c in b
+            if self.selected and math.isfinite(b[c]) and math.isfinite(a[c]) and a[c] > REPLAY_WORSE * b[c]
+        ]
+        return {"parameters_out_of_range": self.out_of_range, "replay_worse": worse}
 
     def as_json(self) -> dict[str, Any]:
         effects = []
-        for f in self.selected:
+        for f in self.selected if self.found else []:
             effects.append(
                 {
                     "name": f.name,
@@ -56,8 +94,8 @@ class Diagnosis:
                 }
             )
         return {
-            "verdict": "missing physics found" if self.found else "no missing physics found",
-            "mismatch": [a.as_json() for a in self.location.axes] if self.found else [],
+            "verdict": self.verdict,
+            "mismatch": [a.as_json() for a in self.location.axes] if self.selected else [],
             "effects": effects,
             "fit": {
                 "before": {"rms": {k: _num(v) for k, v in self.before.rms().items()}},
@@ -65,6 +103,7 @@ class Diagnosis:
             },
             "recorded": self.recorded(),
             "not_judged": [nj.as_json() for nj in self.not_judged],
+            "evidence": self.evidence(),
         }
 
     def recorded(self) -> dict[str, Any]:
@@ -80,8 +119,50 @@ class Diagnosis:
         }
 
 
+def gross_refits(base: ModelSpec, selected: list[Fit]) -> list[dict[str, Any]]:
+    """The selected parameter refits that no drift explains: further than GROSS_DRIFT from the
+    vehicle file's value, of the other sign, or at a limit of the range. A model that needs such a
+    value does not describe the vehicle (another helicopter, another linkage or controller): the
+    parameters must be identified (``heli-sitl identify``), not patched one by one. An input
+    map's gain may be reversed (named as such): only its size counts."""
+    out = []
+    for f in selected:
+        if f.candidate.kind != "parameter":
+            continue
+        name = f.candidate.target
+        v = f.values[name]
+        if isinstance(f.candidate, InputGainCandidate):
+            v0, (lo, hi) = 1.0, INPUT_GAIN_RANGE
+            rel, flipped = abs(abs(v) - 1.0), False
+        else:
+            entry = base.vehicle.entries[name]
+            v0 = entry.value
+            lo, hi = entry.limits or (-math.inf, math.inf)
+            rel = abs(v - v0) / abs(v0) if v0 != 0 else math.inf
+            flipped = v * v0 < 0
+        at_limit = min(v - lo, hi - v) <= 1e-3 * (hi - lo)
+        if rel > GROSS_DRIFT or flipped or at_limit:
+            why = (
+                "at a limit of its range"
+                if at_limit
+                else ("of the other sign" if flipped else f"{100 * rel:.0f}% off")
+            )
+            out.append({"parameter": name, "value": v, "file_value": v0, "why": why})
+    return out
+
+
 def _num(v: float) -> float | None:
     return float(v) if math.isfinite(v) else None
+
+
+def thinning(rec: Recording) -> int:
+    """The row step that brings ``rec`` to at most MAX_RATE_HZ: the equation error is smoothed
+    over 0.2 s and the fit uses every fourth row, so rows faster than that add cost, not
+    information (a 250-Hz SITL truth is diagnosed at 125 Hz)."""
+    dt = rec.sample_period
+    if not math.isfinite(dt) or dt <= 0.0:
+        return 1
+    return max(1, math.ceil(1.0 / (dt * MAX_RATE_HZ) - 1e-6))
 
 
 def diagnose(
@@ -95,6 +176,10 @@ def diagnose(
 ) -> Diagnosis:
     """Diagnose ``rec`` against ``vehicle`` (with the ``effects`` it already has)."""
     say = progress or (lambda _msg: None)
+    k = thinning(rec)
+    if k > 1:
+        say(f"rows thinned {k}:1 to {1.0 / (k * rec.sample_period):.0f} Hz (commands averaged over each row)")
+        rec = rec.thinned(k)
     prep = prepare(rec, window_s=window_s)
     if len(prep.windows) < MIN_WINDOWS:
         raise RecordingError(

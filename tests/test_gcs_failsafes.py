@@ -116,26 +116,30 @@ def test_gps_loss_levels_and_descends_to_a_soft_landing(tmp_path):
     assert summary["touchdowns"] >= 1 and summary["hard_landings"] == 0  # the SITL's ground truth
 
 
-def test_sitl_link_loss_the_autopilot_waits_and_resumes(tmp_path):
+def test_a_second_sitl_client_is_refused_and_the_autopilot_keeps_flying(tmp_path):
+    """A second local client of the SITL while the autopilot flies is refused at once: it gets no
+    frame, so it cannot answer in the autopilot's place; the autopilot keeps its link and the hover."""
     import socket
 
     c, v = _start(tmp_path)
     try:
         c.take_off()
         before = c.pump(lambda m: m.get_type() == "LOCAL_POSITION_NED", 5.0)
-        # another client connects to the SITL: it replaces the autopilot's connection (docs/sim.md)
+        c.seen.clear()
         intruder = socket.create_connection(("127.0.0.1", v.sitl.port), timeout=5.0)
-        v.sitl.wait_event("client", 30.0, count=2)
+        v.sitl.wait_event("refused", 30.0)
+        intruder.settimeout(5.0)
+        assert intruder.recv(65536) == b""  # closed at once, never sent a frame
         intruder.close()
-        c.text("SITL link lost: waiting", 30.0)
-        c.text("SITL link back: resuming", 30.0)
-        for _ in range(30):  # 3 s of simulated time after the gap: still holding where it was
+        for _ in range(30):  # 3 s of simulated time after it: still holding where it was
             after = c.pump(lambda m: m.get_type() == "LOCAL_POSITION_NED", 10.0)
         assert math.dist((after.x, after.y, after.z), (before.x, before.y, before.z)) < 1.0
         assert c.pump(lambda m: m.get_type() == "HEARTBEAT", 5.0).base_mode & ARMED
+        assert not any("SITL link" in m.text for m in c.of("STATUSTEXT"))
     finally:
         summary = v.stop()
-    assert summary["connections"] >= 3 and summary["hard_landings"] == 0
+    assert summary["refused_clients"] == 1 and summary["connections"] == 1
+    assert summary["hard_landings"] == 0
 
 
 @pytest.mark.parametrize("jump", [(60.0, 0.0, 0.0), (0.0, -25.0, 3.0)], ids=["60m_north", "25m_west_3m_down"])

@@ -107,6 +107,7 @@ class SitlServer:
         self.mav = D.link(options.sysid, options.compid)  # the decoder of commands, message constructors
         self.sender = self.frame.sender  # packs with the frame's sequence number
         self.stats = self.frame.stats  # counters by name (a record of STAT_NAMES)
+        self.refused_clients = 0  # connections refused while a client was connected
         self._vint = self.sim.ibuf
         self.listener = Listener(options.host, options.port, options.unix_path)
         self.link: Link | None = None
@@ -193,6 +194,7 @@ class SitlServer:
     def summary(self) -> dict[str, Any]:
         d: dict[str, Any] = {"sim_time_s": round(self.sim.t_us * 1e-6, 6), "rtf": round(self.rtf, 2)}
         d.update({k: self.stat(k) for k in STAT_NAMES})
+        d["refused_clients"] = self.refused_clients
         steps = self.stat("lockstep_steps")
         if self._cpu_lockstep >= 0 and steps:
             end = self._cpu_end if self._cpu_end >= 0 else time.process_time()
@@ -235,11 +237,16 @@ class SitlServer:
         return s
 
     def attach(self, link: Link) -> None:
-        """Serve the client on ``link`` (a new client replaces the connected one); the pending
-        frame is sent to it at once (frozen time resumes here)."""
+        """Serve the client on ``link``; the pending frame is sent to it at once (frozen time resumes
+        here). One lockstep client at a time: while one is connected, a new one is closed at once,
+        counted and announced (no other local process can answer frames in its place)."""
         if self.link is not None:
-            self._say("a new client replaces the connected one")
-            self._detach()
+            link.close()
+            self.refused_clients += 1
+            where = f" from {link.peer}" if link.peer else ""
+            self._say(f"a second client{where} refused: one lockstep client at a time")
+            self._announce("refused", refused_clients=self.refused_clients)
+            return
         link.set_timeout(self.options.resend_s)
         self.link = link
         self.count("connections")
@@ -284,7 +291,8 @@ class SitlServer:
             self.link = None
 
     def _check_new_client(self) -> None:
-        """Accept a waiting connection without blocking (a restarted autopilot replaces the old)."""
+        """Accept a waiting connection without blocking: refused while a client is connected (a
+        restarted autopilot connects once the old connection has ended)."""
         link = self.listener.accept()
         if link is not None:
             self.attach(link)

@@ -1,4 +1,4 @@
-"""Campaigns on a real engine: a 6-flight campaign on a 2-worker Dask LocalCluster on loopback,
+"""Campaigns on a real engine: a 12-flight campaign on a 2-worker Dask LocalCluster on loopback,
 interrupted as a terminal's Ctrl-C does and resumed; the table, the report and a run's replay; runs
 killed at their time limit with their whole process group; the table's journal and CSV form.
 
@@ -31,18 +31,18 @@ from heli_sitl.harness.campaign.table import ResultTable, make_row, read_table
 ROOT = Path(__file__).resolve().parents[1]
 MISSIONS = ROOT / "missions"
 LIMITS = tomllib.loads((MISSIONS / "takeoff_land.expect.toml").read_text())
-SPEC6 = f"""
-name = "t6"
+SPEC12 = f"""
+name = "t12"
 kind = "fly"
 missions_dir = "{MISSIONS}"
 timeout_s = 400
 [axes]
 missions = ["takeoff_land"]
-seeds = {{ count = 3, start = 1 }}
+seeds = {{ count = 6, start = 1 }}
 turbulence_sigma_m_s = [0.0, 0.25]
 """
 LOOPBACK = {"127.0.0.1", "::1"}
-PROGRESS = re.compile(r"^campaign t6: (\d+)/6 done, (\d+) failed, (\d+) running, .* ETA ")
+PROGRESS = re.compile(r"^campaign t12: (\d+)/12 done, (\d+) failed, (\d+) running, .* ETA ")
 
 
 def _cmdline(p: psutil.Process) -> list[str]:
@@ -120,8 +120,8 @@ class _Html(html.parser.HTMLParser):
 
 
 def test_local_campaign_interrupted_resumed_table_report_replay(tmp_path):
-    spec = tmp_path / "t6.toml"
-    spec.write_text(SPEC6)
+    spec = tmp_path / "t12.toml"
+    spec.write_text(SPEC12)
     campaign = S.load(spec)
     out = tmp_path / "out"
     cmd = [sys.executable, "-m", "heli_sitl", "campaign", str(spec), "--out", str(out), "--workers", "2"]
@@ -136,9 +136,9 @@ def test_local_campaign_interrupted_resumed_table_report_replay(tmp_path):
     sockets: list[tuple[str, str]] = []
     try:
         deadline = time.monotonic() + 600
-        while len(_journal(out)) < 2:
+        while len(_journal(out)) < 4:
             assert proc.poll() is None, (tmp_path / "stderr1").read_text()
-            assert time.monotonic() < deadline, "no 2 runs within 600 s"
+            assert time.monotonic() < deadline, "no 4 runs within 600 s"
             procs = _tree(proc.pid)
             for p in procs:
                 try:
@@ -173,7 +173,7 @@ def test_local_campaign_interrupted_resumed_table_report_replay(tmp_path):
     first = _journal(out)
     ids = {r.run_id for r in campaign.runs}
     assert (
-        len(first) >= 2
+        len(first) >= 4
         and len({r["run_id"] for r in first}) == len(first)
         and {r["run_id"] for r in first} <= ids
     )
@@ -182,14 +182,14 @@ def test_local_campaign_interrupted_resumed_table_report_replay(tmp_path):
     # --resume runs only what is missing; the rows already there stay as they were
     res = subprocess.run([*cmd, "--resume"], capture_output=True, text=True, timeout=900)
     assert res.returncode in (0, 1), res.stderr
-    assert "6/6 done" in res.stderr and "Traceback" not in res.stderr
+    assert "12/12 done" in res.stderr and "Traceback" not in res.stderr
     rows = _journal(out)
-    assert len(rows) == 6 and {r["run_id"] for r in rows} == ids
+    assert len(rows) == 12 and {r["run_id"] for r in rows} == ids
     assert rows[: len(first)] == first
     table = read_table(out / "results.parquet")
     assert sorted(r["run_id"] for r in table) == sorted(ids)
     assert {(r["seed"], r["turbulence_sigma_m_s"]) for r in table} == {
-        (s, t) for s in range(1, 4) for t in (0.0, 0.25)
+        (s, t) for s in range(1, 7) for t in (0.0, 0.25)
     }
     by_worker: dict[str, set[str]] = {}
     for r in rows:
@@ -223,11 +223,11 @@ def test_local_campaign_interrupted_resumed_table_report_replay(tmp_path):
     assert "pass_rate.png" in doc.imgs and "metrics_turbulence_sigma_m_s.png" in doc.imgs
     text = page.read_text()
     assert (
-        "turbulence_sigma_m_s=0.25</td><td>3</td>" in text and "turbulence_sigma_m_s=0</td><td>3</td>" in text
+        "turbulence_sigma_m_s=0.25</td><td>6</td>" in text and "turbulence_sigma_m_s=0</td><td>6</td>" in text
     )
     replays = [c for c in doc.codes if c.startswith("heli-sitl fly ")]
     alone = [c for c in doc.codes if c.startswith("heli-sitl campaign ") and " --run " in c]
-    assert len(replays) == len(alone) == 6  # every run (the report lists the 10 worst)
+    assert len(replays) == len(alone) == 10
 
     # the first worst run replayed alone with its own command: the same flight
     argv = shlex.split(replays[0])
@@ -268,7 +268,7 @@ def test_identify_run_is_deterministic(tmp_path):
 def test_time_limit_kills_the_whole_flight(tmp_path):
     """A flight past the run's time limit: recorded as a timeout, its SITL and autopilot gone."""
     spec = tmp_path / "t.toml"
-    spec.write_text(SPEC6.replace("timeout_s = 400", "timeout_s = 4"))
+    spec.write_text(SPEC12.replace("timeout_s = 400", "timeout_s = 4"))
     payload = S.load(spec).runs[0].payload
     seen: dict[int, float] = {}
     names: set[str] = set()

@@ -187,8 +187,8 @@ def run(args: argparse.Namespace) -> int:
             print(
                 f"heli-autopilot: GCS link: {gcs.datagrams} datagrams, {gcs.received} messages handled, "
                 f"{gcs.bad} bad, {gcs.rejected} rejected (unsigned, wrongly signed or replayed), "
-                f"{gcs.unsendable} unsendable, {gcs.evicted} stations evicted, "
-                f"{gcs.expired} stations expired", flush=True,
+                f"{gcs.unsendable} unsendable, {gcs.admitted} stations admitted, {gcs.evicted} evicted, "
+                f"{gcs.expired} expired", flush=True,
             )  # fmt: skip
             beats = ", ".join(f"{s}/{c} type {k}: {n}" for (s, c, k), n in sorted(gcs.heartbeats.items()))
             print(f"heli-autopilot: heartbeats received (sysid/compid MAV_TYPE: count): {beats or 'none'}")

@@ -231,15 +231,15 @@ def test_the_attacks_were_counted(vehicle):
     good.send(good.mav.heartbeat_encode(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0))
     v.ap.terminate()
     line = [x for x in log.read_text().splitlines() if "rejected" in x][-1]
-    figures = {
-        name: int(line.split(f" {name}")[0].rsplit(" ", 1)[1]) for name in ("rejected", "stations evicted")
-    }
-    assert figures["rejected"] >= 6 + 1 + 1 + 1  # the replays, the stale stream, the forgery, the unsigned
-    assert figures["stations evicted"] >= FLOOD_PORTS - PEERS_MAX - 1 - _expired(line)
+    n = {name: int(line.split(f" {name}")[0].rsplit(" ", 1)[1]) for name in COUNTS}
+    assert n["rejected"] >= 6 + 1 + 1 + 1  # the replays, the stale stream, the forgery, the unsigned
+    # most of the flood reached the autopilot (the kernel may drop datagrams from a full socket buffer
+    # under load), and of the stations admitted no more than PEERS_MAX are still served
+    assert n["stations admitted"] >= FLOOD_PORTS // 2
+    assert 0 <= n["stations admitted"] - n["evicted"] - n["expired"] <= PEERS_MAX
 
 
-def _expired(line: str) -> int:
-    return int(line.split(" stations expired")[0].rsplit(" ", 1)[1])
+COUNTS = ("rejected", "stations admitted", "evicted", "expired")
 
 
 def test_every_packed_field_is_held_to_its_wire_range():

@@ -93,6 +93,7 @@ class GcsLink:
         self.received = 0
         self.deferred = 0  # polls that left datagrams waiting (the budget was used up)
         self.unsendable = 0  # messages refused by the MAVLink layer's range guard (e.g. a NaN estimate)
+        self.admitted = 0  # addresses that became peers (served until evicted or expired)
         self.evicted = 0  # peers dropped to make room for a new one
         self.expired = 0  # peers dropped after PEER_EXPIRY_S of silence
         self.heartbeats: Counter[tuple[int, int, int]] = Counter()  # (sysid, compid, MAV_TYPE) seen
@@ -164,6 +165,7 @@ class GcsLink:
         if addr in peers:
             del peers[addr]
         else:
+            self.admitted += 1
             if len(peers) >= PEERS_MAX:
                 del peers[next(iter(peers))]
                 self.evicted += 1

@@ -25,6 +25,10 @@ from heli_sitl.model.params import DEFAULT_VEHICLE
 DELAY_S = 0.04
 OFFBOARD_S = 35.0  # simulated seconds of velocity steps after the takeoff
 VEL_ONLY = 0b0000_1101_1100_0111  # velocity setpoint; heading held
+OFFBOARD = 6 << 16  # PX4's custom mode (main mode 6)
+# the script answers each ATTITUDE with a setpoint; at --speed max on a busy machine its setpoints can
+# come more than PX4's default 1 s of simulated time apart, and the vehicle would fall back to Hold
+OFFBOARD_LOSS_S = 10.0
 
 
 @dataclass(frozen=True)
@@ -73,6 +77,7 @@ def fly(d: Path) -> DelayFlight:
             r = c.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 20000)
             assert r == mavlink.MAV_RESULT_ACCEPTED
         c.take_off()
+        c.set_param("COM_OF_LOSS_T", OFFBOARD_LOSS_S)
         rng = np.random.default_rng(5)
         vel = [0.0, 0.0, 0.0]
 
@@ -86,12 +91,15 @@ def fly(d: Path) -> DelayFlight:
         send()
         assert c.command(mavlink.MAV_CMD_DO_SET_MODE, 1.0, 6.0, 0.0) == mavlink.MAV_RESULT_ACCEPTED
         t0 = c.sim_s()
+        n_seen = len(c.seen)
         t_next = t0
         while c.sim_s() - t0 < OFFBOARD_S:
             if c.sim_s() >= t_next:  # a new velocity step every 1-2.5 s
                 vel = [float(x) for x in rng.uniform([-1.5, -1.5, -0.4], [1.5, 1.5, 0.4])]
                 t_next += float(rng.uniform(1.0, 2.5))
             c.pump(lambda m: (send(), m.get_type() == "ATTITUDE")[1], 10.0)
+        modes = {m.custom_mode for m in c.seen[n_seen:] if m.get_type() == "HEARTBEAT"}
+        assert modes == {OFFBOARD}, f"the velocity steps were not all flown in Offboard: {modes}"
     finally:
         summary = v.stop()
         c.log.close()

@@ -18,6 +18,11 @@ import pytest
 
 from heli_sitl import warmup
 
+# `heli-sitl run`'s well-known ports (4560, 18570, 14550, 14540 for instance 0, and instance 9's):
+# these modules run one after another in one test worker (tests/conftest.py)
+pytestmark = pytest.mark.xdist_group("well-known ports")
+
+
 HEADER = re.compile(
     r"^(heli-sitl \w+|heli-autopilot): compiling the flight model, first run only: about \d+ s$"
 )

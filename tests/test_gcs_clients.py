@@ -16,6 +16,11 @@ from _gcs_client import Run, Truth, wait
 
 from heli_sitl.model.frames import ned_to_geodetic
 
+# `heli-sitl run`'s well-known ports (4560, 18570, 14550, 14540 for instance 0, and instance 9's):
+# these modules run one after another in one test worker (tests/conftest.py)
+pytestmark = pytest.mark.xdist_group("well-known ports")
+
+
 HOME = (1.2966, 103.7764, 25.0)  # the SITL's default home (docs/sim.md)
 SPEED = "8"  # MAVSDK streams offboard setpoints at 20 Hz of wall time: 2.5 Hz of simulated time at 8x
 

@@ -23,6 +23,11 @@ from _gcs_client import Run, Truth, mavlink, wait
 
 from heli_sitl.model.frames import geodetic_to_ned
 
+# `heli-sitl run`'s well-known ports (4560, 18570, 14550, 14540 for instance 0, and instance 9's):
+# these modules run one after another in one test worker (tests/conftest.py)
+pytestmark = pytest.mark.xdist_group("well-known ports")
+
+
 DATA = Path(__file__).parent / "data"
 EXAMPLES = DATA / "mavsdk_examples"
 PX4_HOME = DATA / "px4_home.scenario.toml"

@@ -14,6 +14,7 @@ import subprocess
 import sys
 
 import pytest
+from _lockstep import stale_answers_explained
 
 from heli_sitl.identify import flight, sitl_flight, sweeps
 from heli_sitl.logs.csv import read_csv
@@ -61,7 +62,7 @@ def sitl_sweeps(helion, tmp_path_factory):
 def test_sitl_flight_is_in_lockstep(sitl_sweeps):
     paths, summary = sitl_sweeps
     assert summary["lockstep_steps"] > 40000
-    assert summary["stale_answers"] == 0
+    assert stale_answers_explained(summary)
     assert summary["diverged"] == 0 and summary["hard_landings"] == 0
     rec = read_csv(paths[0])
     assert rec.sample_period == pytest.approx(0.004)

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from _lockstep import stale_answers_explained
 
 ROOT = Path(__file__).resolve().parent.parent
 MISSIONS = sorted((ROOT / "missions").glob("*.plan"))
@@ -46,12 +47,9 @@ def test_mission_meets_expectations_and_baseline(plan):
         assert names.index(a) < names.index(b)
     assert names[-1] == "disarmed"
     assert m["liftoff_delay_s"] >= 8.0  # the skids leave the ground only after the 8 s rotor run-up
-    # lockstep: every sensor frame answered and time advanced once per answer. The SITL re-sends a
-    # frame whose answer has not come within 0.2 s of wall time (a busy machine can delay one); the
-    # autopilot answers the copy again and that second answer is stale, so time still advances once.
-    # Frames sent while free-wheeling before the first answer (a slow start) are answered late, stale.
+    # lockstep: every sensor frame answered and time advanced once per answer
     s = m["sitl"]
-    assert s["stale_answers"] <= s["freewheel_steps"] + s["resends"] + 1
+    assert stale_answers_explained(s)
     assert s["frames_sent"] - s["lockstep_steps"] - s["freewheel_steps"] - s["resends"] <= 2
     assert s["lockstep_steps"] + s["freewheel_steps"] == round(s["sim_time_s"] / 0.004)
 

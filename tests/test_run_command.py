@@ -14,7 +14,12 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
 from pymavlink.dialects.v20 import common as mavlink
+
+# `heli-sitl run`'s well-known ports (4560, 18570, 14550, 14540 for instance 0, and instance 9's):
+# these modules run one after another in one test worker (tests/conftest.py)
+pytestmark = pytest.mark.xdist_group("well-known ports")
 
 
 def _children(pid: int) -> list[int]:

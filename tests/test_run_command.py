@@ -12,29 +12,14 @@ import socket
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import pytest
+from _procs import alive, children
 from pymavlink.dialects.v20 import common as mavlink
 
 # `heli-sitl run`'s well-known ports (4560, 18570, 14550, 14540 for instance 0, and instance 9's):
 # these modules run one after another in one test worker (tests/conftest.py)
 pytestmark = pytest.mark.xdist_group("well-known ports")
-
-
-def _children(pid: int) -> list[int]:
-    out: list[int] = []
-    for task in Path(f"/proc/{pid}/task").iterdir():
-        out += [int(c) for c in (task / "children").read_text().split()]
-    return out
-
-
-def _alive(pid: int) -> bool:
-    try:
-        stat = Path(f"/proc/{pid}/stat").read_text()
-    except FileNotFoundError:
-        return False
-    return stat.rsplit(")", 1)[1].split()[0] != "Z"
 
 
 def _banner(proc: subprocess.Popen, timeout: float = 90.0) -> str:
@@ -75,15 +60,15 @@ def test_run_prints_how_to_connect_serves_the_gcs_port_and_stops_on_ctrl_c():
         text = _banner(proc)
         assert "UDP 14550" in text and "14540" in text
         assert "heli_sitl/helion/state" in text
-        kids = _children(proc.pid)
-        assert len(kids) == 2 and all(_alive(k) for k in kids)
+        kids = children(proc.pid)
+        assert len(kids) == 2 and all(alive(k) for k in kids)
         # a HEARTBEAT of the autopilot (helicopter, PX4) arrives on 14550 without asking
         hb = _heartbeat(gcs, 90.0)
         assert hb.type == mavlink.MAV_TYPE_HELICOPTER
         assert hb.autopilot == mavlink.MAV_AUTOPILOT_PX4
         proc.send_signal(signal.SIGINT)
         assert proc.wait(timeout=30) == 130  # Ctrl-C
-        assert not any(_alive(k) for k in kids), "a child outlived heli-sitl run"
+        assert not any(alive(k) for k in kids), "a child outlived heli-sitl run"
     finally:
         if proc.poll() is None:
             proc.kill()

@@ -6,30 +6,15 @@ from __future__ import annotations
 import os
 import signal
 import time
-from pathlib import Path
 
 import pytest
+from _procs import alive, children
 
 from heli_sitl.harness.launch import start_announcing, start_pair
 
 # `heli-sitl run`'s well-known ports (4560, 18570, 14550, 14540 for instance 0, and instance 9's):
 # these modules run one after another in one test worker (tests/conftest.py)
 pytestmark = pytest.mark.xdist_group("well-known ports")
-
-
-def _children(pid: int) -> list[int]:
-    out: list[int] = []
-    for task in Path(f"/proc/{pid}/task").iterdir():
-        out += [int(c) for c in (task / "children").read_text().split()]
-    return out
-
-
-def _alive(pid: int) -> bool:
-    try:
-        stat = Path(f"/proc/{pid}/stat").read_text()
-    except FileNotFoundError:
-        return False
-    return stat.rsplit(")", 1)[1].split()[0] != "Z"
 
 
 def test_a_pair_reports_its_address_events_and_both_cpu_figures(tmp_path):
@@ -57,13 +42,13 @@ def test_killing_run_with_sigkill_takes_both_children_with_it():
                                              "--instance", "7"], "ready", timeout=120.0)  # fmt: skip
     try:
         assert run.ready["sitl"] == "127.0.0.1:4567" and run.ready["gcs_port"] == 14557
-        kids = _children(run.pid)
-        assert len(kids) == 2 and all(_alive(k) for k in kids)
+        kids = children(run.pid)
+        assert len(kids) == 2 and all(alive(k) for k in kids)
         os.kill(run.pid, signal.SIGKILL)
         run.proc.wait(10)
         deadline = time.monotonic() + 20.0
-        while any(_alive(k) for k in kids) and time.monotonic() < deadline:
+        while any(alive(k) for k in kids) and time.monotonic() < deadline:
             time.sleep(0.1)
-        assert not any(_alive(k) for k in kids), "a child outlived its killed parent"
+        assert not any(alive(k) for k in kids), "a child outlived its killed parent"
     finally:
         run.kill()

@@ -36,8 +36,11 @@ def _position(m, is_int: bool) -> tuple[float, float, float]:
 
 
 def _target(link: GcsLink, m, is_int: bool) -> tuple[np.ndarray | None, str]:
-    """The NED of params 5-7 (NaN: the present position's value), or (None, why)."""
+    """Where a command that moves the vehicle in flight goes: the NED of params 5-7 (NaN: the
+    present position's value), or (None, why) while disarmed or with no position."""
     ap = link.ap
+    if not ap.armed:
+        return None, "not armed"
     if ap.est.origin is None:
         return None, "no position"
     lat, lon, alt = _position(m, is_int)
@@ -91,8 +94,6 @@ def set_mission_current(link: GcsLink, m, is_int: bool) -> tuple[int, str]:
 
 def reposition(link: GcsLink, m, is_int: bool) -> tuple[int, str]:
     ap = link.ap
-    if not ap.armed:
-        return DENIED, "not armed"
     ned, why = _target(link, m, is_int)
     if ned is None:
         return DENIED, why
@@ -108,8 +109,6 @@ def orbit(link: GcsLink, m, is_int: bool) -> tuple[int, str]:
     """MAV_CMD_DO_ORBIT: p1 radius [m] (< 0 counter-clockwise), p2 speed [m/s] (NaN: 2), p3 yaw
     behaviour (NaN: 0, front to the centre), p4 orbits (0 or NaN: for ever), p5-7 the centre."""
     ap = link.ap
-    if not ap.armed:
-        return DENIED, "not armed"
     ned, why = _target(link, m, is_int)
     if ned is None:
         return DENIED, why

@@ -1,7 +1,10 @@
-"""A process's children and whether a process still runs, read from /proc (Linux)."""
+"""Processes for the tests: a process's children and whether it still runs (from /proc, Linux),
+and where a console script of the environment is."""
 
 from __future__ import annotations
 
+import shutil
+import sys
 from pathlib import Path
 
 
@@ -20,3 +23,10 @@ def alive(pid: int) -> bool:
     except FileNotFoundError:
         return False
     return stat.rsplit(")", 1)[1].split()[0] != "Z"
+
+
+def script(name: str) -> str:
+    """The console script ``name`` of the environment running the tests (beside its Python, so that
+    a virtual environment need not be activated), else the one on PATH."""
+    here = Path(sys.executable).parent / name
+    return str(here) if here.exists() else (shutil.which(name) or name)

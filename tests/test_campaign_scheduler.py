@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 import signal
 import subprocess
 import sys
@@ -15,6 +14,7 @@ import time
 from pathlib import Path
 
 import psutil
+from _procs import script
 from distributed import Client
 
 from heli_sitl.harness.campaign import spec as S
@@ -33,8 +33,7 @@ GUARD = "heli_sitl.harness.campaign.guard"
 
 
 def _dask() -> str:
-    here = Path(sys.executable).parent / "dask"
-    return str(here) if here.exists() else (shutil.which("dask") or "dask")
+    return script("dask")
 
 
 def _start(args: list[str], log: Path) -> subprocess.Popen:

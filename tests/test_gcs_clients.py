@@ -13,6 +13,7 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).parent))
 from _gcs_client import Run, Truth, wait
+from _procs import script
 
 from heli_sitl.model.frames import ned_to_geodetic
 
@@ -140,7 +141,7 @@ def test_mavproxy_lists_and_sets_a_parameter_arms_takes_off_and_changes_mode(tru
     mp = None
     try:
         mp = pexpect.spawn(
-            "mavproxy.py", ["--master=udpin:127.0.0.1:14550", f"--state-basedir={tmp_path}",
+            script("mavproxy.py"), ["--master=udpin:127.0.0.1:14550", f"--state-basedir={tmp_path}",
                             "--default-modules=param,mode,arm,cmdlong"],
             cwd=str(tmp_path), encoding="utf-8", timeout=60,
         )  # fmt: skip

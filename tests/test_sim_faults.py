@@ -72,7 +72,7 @@ def _answer(c: SimClient, n: int) -> list:
     hs = c.last_sensor or c.frame()[1]
     for _ in range(n):
         c.send_controls(hs.time_usec, (0.0, 0.0, FLAT, 0.0), False, True)
-        others, hs = c.frame()
+        others, hs = c.frame(hs.time_usec)
         out.append((others, hs))
     return out
 

@@ -114,7 +114,7 @@ def test_fuzzed_link_is_survived_and_counted():
         t0 = hs.time_usec
         for k in range(1, 21):
             c.send_controls(hs.time_usec, (0, 0, 0.45, 0), False)
-            _, hs = c.frame()
+            _, hs = c.frame(hs.time_usec)
             assert hs.time_usec == t0 + 4000 * k
         c.close()
         s = p.stop()

@@ -59,7 +59,7 @@ def test_spool_up_take_off_and_hover(helion, tmp_path):
             else:
                 u = _control(st, tr, min(1.5, t - 3.5), z_rest)
             c.send_controls(hs.time_usec, u, run=True)
-            others, hs = c.frame()
+            others, hs = c.frame(hs.time_usec)
             for m in others:
                 if m.get_msgId() == MSG_HIL_STATE_QUATERNION:
                     st = m

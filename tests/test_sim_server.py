@@ -48,12 +48,7 @@ def _answer(client: SimClient, n: int, u=(0.0, 0.0, FLAT, 0.0), run=False, armed
     hs = client.last_sensor or client.frame()[1]
     for _ in range(n):
         client.send_controls(hs.time_usec if echo else 0, u, run, armed)
-        others, nxt = client.frame()
-        while echo and nxt.time_usec <= hs.time_usec:
-            # a copy the SITL re-sent while this client was descheduled past the re-send wait: its
-            # frame was answered already (the answer to the copy is stale), the next one follows
-            others, nxt = client.frame()
-        hs = nxt
+        others, hs = client.frame(hs.time_usec if echo else -1)
         frames.append((others, hs))
     return frames
 
@@ -225,7 +220,7 @@ def test_bad_controls_are_clamped_and_counted(tmp_path):
         bad = [(5.0, 0, FLAT, 0), (float("nan"), 0, FLAT, 0), (0, float("inf"), -3.0, 0), (0.2, 0, FLAT, 0)]
         for u in bad * 25:
             c.send_controls(hs.time_usec, u, False)
-            _, hs = c.frame()
+            _, hs = c.frame(hs.time_usec)
         c.close()
         s = p.stop()
     finally:

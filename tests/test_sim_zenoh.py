@@ -74,7 +74,7 @@ def test_zenoh_state_matches_hil_state_quaternion(router):
         _, hs = c.frame()
         for k in range(1500):  # 6 s, with a rotor run and a push of cyclic to move things
             c.send_controls(hs.time_usec, (0.3 * np.sin(k / 50), 0.0, FLAT, 0.1), run=True)
-            others, hs = c.frame()
+            others, hs = c.frame(hs.time_usec)
             for m in others:
                 if m.get_msgId() == MSG_HIL_STATE_QUATERNION:
                     truth[m.time_usec] = m
@@ -136,7 +136,7 @@ def test_zenoh_failure_is_reported_once_and_the_sim_keeps_flying(tmp_path):
         _, hs = c.frame()
         for _ in range(500):
             c.send_controls(hs.time_usec, (0, 0, FLAT, 0), False)
-            _, hs = c.frame()
+            _, hs = c.frame(hs.time_usec)
         c.close()
         s = p.stop()
     finally:

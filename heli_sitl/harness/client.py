@@ -44,19 +44,22 @@ class SimClient:
             return []
         return [m for m in (self.mav.parse_buffer(data) or []) if m.get_msgId() >= 0]
 
-    def frame(self) -> tuple[list, object]:
-        """Messages up to and including the next HIL_SENSOR: (others, hil_sensor)."""
+    def frame(self, after_us: int = -1) -> tuple[list, object]:
+        """Messages up to and including the next HIL_SENSOR stamped after ``after_us``: (others,
+        hil_sensor). Pass the frame just answered: a copy of it that the SITL re-sent while this
+        client was descheduled past the re-send wait is passed over (answering it would be stale)."""
         others: list = []
         while True:
             msgs = self.recv()
             if not msgs and self.closed:
                 raise ConnectionError("the SITL closed the connection")
             for i, m in enumerate(msgs):
-                if m.get_msgId() == D.MSG_HIL_SENSOR:
+                if m.get_msgId() == D.MSG_HIL_SENSOR and m.time_usec > after_us:
                     self._queue = msgs[i + 1 :] + self._queue
                     self.last_sensor = m
                     return others, m
-                others.append(m)
+                if m.get_msgId() != D.MSG_HIL_SENSOR:
+                    others.append(m)
 
     def controls_message(
         self,

@@ -26,22 +26,38 @@ PWM are normalised as ``(pwm - center) / half_range`` (reversed servos negated).
 least-squares solution (exact for three servos; four servos over-determine it, and the residual
 says whether the servos agree with the geometry).
 
-Everything but a curve is affine in the sources, so a map is compiled once into a matrix:
-:meth:`InputMap.apply` is one matrix product over many rows, :meth:`InputMap.apply_frame` a few
-multiply-adds in plain Python for one frame (the SITL's per-frame use). No I/O here: maps come
-from dicts (a vehicle file's ``[inputs]`` table, a ``--inputs`` file) through :func:`from_dict`.
+PX4 can linearise its servos (``CA_MAX_SVO_THROW`` > 0, the throw angle theta_max of a servo
+arm at full deflection): it sends ``asin(sin(theta_max) s) / theta_max`` for the mixed position
+``s``, which the map undoes (``sin(theta_max y) / sin(theta_max)``) before inverting the plate.
+
+An optional ``rotor`` channel says how the main rotor's speed is commanded: a ``switch`` (run at
+``threshold`` and above, the SITL's rotor then runs up on its own) or a ``governor`` setpoint (the
+throttle, ``full`` giving the nominal rotor speed: PX4 ramps its throttle over
+``COM_SPOOLUP_TIME`` and the rotor follows it).
+
+A map is compiled once into one flat program (:data:`PROGRAM`): per source its index in the input
+vector, its normalisation and linearisation, then the affine matrix and the curves, and the rotor
+channel. :func:`program_deltas` runs it on one frame (compiled; the SITL calls it from its
+lockstep step), :meth:`InputMap.apply` on many rows. Live, the sources are HIL_ACTUATOR_CONTROLS
+channels: ``controls[i]``, or PX4's actuator names placed by its output functions
+(:func:`px4_output_channels`). No I/O here: maps come from dicts (a vehicle file's ``[inputs]``
+table, a ``--inputs`` file) through :func:`from_dict`.
 """
 
 from __future__ import annotations
 
 import math
+import re
 import tomllib
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from heli_sitl.compiled import kernel
+from heli_sitl.sim.layout import Record
 
 AXES = ("delta_lat", "delta_lon", "delta_col", "delta_ped")
 SWASH_AXES = ("collective", "pitch", "roll")
@@ -117,6 +133,7 @@ class Swashplate:
     servos: tuple[Servo, ...]
     collective_sign: float = 1.0
     kind: str = "custom"
+    max_throw_deg: float = 0.0  # PX4 CA_MAX_SVO_THROW: servo linearisation (0: off)
 
     def matrix(self) -> np.ndarray:
         """Forward mixing (n_servos, 3): normalised servo positions less trims from
@@ -177,8 +194,9 @@ def swashplate_px4(
     params: Mapping[str, float], sources: Sequence[str] | None = None, first_servo: int | None = None
 ) -> Swashplate:
     """PX4's swashplate from its parameters: ``CA_SP0_COUNT``, ``CA_SP0_ANGn`` [deg],
-    ``CA_SP0_ARM_Ln``, ``CA_SV_CSn_TRIM``. The servo sources default to
-    ``actuator_servos.control[i]``, the first after the tail servo when ``CA_AIRFRAME`` is 11."""
+    ``CA_SP0_ARM_Ln``, ``CA_SV_CSn_TRIM`` and ``CA_MAX_SVO_THROW`` [deg] (PX4 1.16 on; absent or 0:
+    no servo linearisation). The servo sources default to ``actuator_servos.control[i]``, the first
+    after the tail servo when ``CA_AIRFRAME`` is 11."""
     if "CA_SP0_COUNT" not in params:
         raise InputMapError("no CA_SP0_COUNT parameter: PX4's swashplate geometry is not known")
     n = min(max(int(params["CA_SP0_COUNT"]), 3), 4)
@@ -202,7 +220,76 @@ def swashplate_px4(
                 trim=float(params.get(f"CA_SV_CS{i}_TRIM", 0.0)),
             )
         )
-    return Swashplate(tuple(servos), 1.0, f"PX4 {n}-servo")
+    throw = float(params.get("CA_MAX_SVO_THROW", 0.0))
+    if not 0.0 <= throw < 90.0:
+        raise InputMapError(f"CA_MAX_SVO_THROW {throw:g}: the servo throw must be 0 (off) up to below 90 deg")
+    return Swashplate(tuple(servos), 1.0, f"PX4 {n}-servo", throw)
+
+
+# PX4's output functions (PWM_MAIN_FUNCn): Motor1..12 are 101..112, Servo1..8 are 201..208
+PX4_MOTOR1, PX4_SERVO1 = 101, 201
+PX4_OUTPUTS = 16  # HIL_ACTUATOR_CONTROLS channels, PWM_MAIN_FUNC1..16
+
+
+def px4_alias(name: str, params: Mapping[str, float]) -> str:
+    """PX4's actuator behind an alias: ``tail`` is ``actuator_motors.control[1]`` (a tail ESC,
+    ``CA_AIRFRAME`` 10) or ``actuator_servos.control[0]`` (a tail servo, 11); others unchanged."""
+    if name == "tail":
+        ca = int(params.get("CA_AIRFRAME", 10))
+        return "actuator_servos.control[0]" if ca == 11 else "actuator_motors.control[1]"
+    return name
+
+
+def px4_output_channels(params: Mapping[str, float]) -> dict[str, int]:
+    """The HIL_ACTUATOR_CONTROLS channel of each of PX4's actuators, by its output functions: the
+    output ``i`` (0-based) with ``PWM_MAIN_FUNC{i+1}`` Motor ``m`` (101 + m) carries
+    ``actuator_motors.control[m]``, Servo ``s`` (201 + s) ``actuator_servos.control[s]``
+    (``SimulatorMavlink`` sends ``actuator_outputs_sim`` in output order)."""
+    out: dict[str, int] = {}
+    for i in range(PX4_OUTPUTS):
+        f = int(params.get(f"PWM_MAIN_FUNC{i + 1}", 0))
+        if PX4_MOTOR1 <= f < PX4_MOTOR1 + 12:
+            out.setdefault(f"actuator_motors.control[{f - PX4_MOTOR1}]", i)
+        elif PX4_SERVO1 <= f < PX4_SERVO1 + 8:
+            out.setdefault(f"actuator_servos.control[{f - PX4_SERVO1}]", i)
+    return out
+
+
+def px4_live(imap: InputMap, params: Mapping[str, float]) -> tuple[InputMap, Callable[[str], int]]:
+    """A PX4 map made ready for HIL_ACTUATOR_CONTROLS: its swashplate geometry from ``params`` if
+    the map takes it from the log, servos reversed where ``PWM_MAIN_REV`` says so, and the channel
+    of each source (PX4's actuator names and aliases placed by :func:`px4_output_channels`;
+    ``controls[i]`` as it is)."""
+    chans = px4_output_channels(params)
+
+    def channel_of(name: str) -> int:
+        if _CONTROL.match(name):
+            return control_channel(name)
+        actuator = px4_alias(name, params)
+        if actuator not in chans:
+            placed = sorted(chans.items(), key=lambda kv: kv[1])
+            have = ", ".join(f"{k} -> controls[{v}]" for k, v in placed)
+            raise InputMapError(
+                f"source {name!r} ({actuator}): no PWM_MAIN_FUNCn output carries it "
+                f"(outputs: {have or 'none'})"
+            )
+        return chans[actuator]
+
+    if imap.swashplate_from_log and imap.swashplate is None:
+        imap = imap.with_swashplate(swashplate_px4(params))
+    if any(isinstance(c.curve, str) for c in imap.channels):
+        raise InputMapError(
+            f"input map {imap.name or ''}: a curve from the log applies to logged setpoints, not to "
+            "HIL_ACTUATOR_CONTROLS outputs"
+        )
+    sp = imap.swashplate
+    rev = int(params.get("PWM_MAIN_REV", 0))
+    if sp is not None and rev:
+        servos = tuple(
+            replace(s, reversed=s.reversed != bool(rev >> channel_of(s.source) & 1)) for s in sp.servos
+        )
+        imap = imap.with_swashplate(replace(sp, servos=servos))
+    return imap, channel_of
 
 
 def swashplate_ardupilot(params: Mapping[str, float], prefix: str = "RCOU.C") -> Swashplate:
@@ -233,22 +320,127 @@ def swashplate_ardupilot(params: Mapping[str, float], prefix: str = "RCOU.C") ->
     return swashplate_of_type(kind, srcs, phase, collective_reversed=col_rev, reversed=rev, pwm_center=ctr)
 
 
-def _interp_curve(x: np.ndarray | float, curve: tuple[float, ...]) -> np.ndarray | float:
-    """PX4's math::interpolateN: ``curve`` at equally spaced points over [0, 1], clamped."""
-    pts = np.linspace(0.0, 1.0, len(curve))
-    return np.interp(x, pts, curve)
+@dataclass(frozen=True)
+class Rotor:
+    """How the main rotor's speed is commanded: a ``switch`` (run at ``threshold`` and above) or a
+    ``governor`` setpoint (speed ratio = source / ``full``, within 0..1)."""
+
+    source: str
+    mode: str = "switch"
+    threshold: float = 0.5
+    full: float = 1.0
+
+
+ROTOR_MODES = ("switch", "governor")
+
+# --- the compiled form ------------------------------------------------------------------------
+K_MAX = 16  # sources of a program (HIL_ACTUATOR_CONTROLS carries 16 channels)
+CURVE_MAX = 16  # points of a curve
+# per source: its index in the input vector, normalisation (scale, offset) and linearisation throw
+# [rad] (0: none); the affine part deltas = A y + b over the normalised, de-linearised sources y;
+# per delta an optional curve of one source (index, points, count, scale, offset); the rotor channel
+# (source index or -1, mode 0 switch / 1 governor, threshold or full-speed throttle)
+PROGRAM = Record(
+    "InputProgram", k=1, src=K_MAX, scale=K_MAX, offset=K_MAX, throw=K_MAX, A=(4, K_MAX), b=4,
+    curve_src=4, curve_n=4, curve_scale=4, curve_offset=4, curve=(4, CURVE_MAX),
+    rotor_src=1, rotor_mode=1, rotor_param=1,
+)  # fmt: skip
+PG = PROGRAM.offsets
+
+
+@kernel
+def _curve_at(prog: np.ndarray, j: int, x: float) -> float:
+    """PX4's math::interpolateN: curve ``j``'s points equally spaced over [0, 1], clamped."""
+    n = int(prog[PG.curve_n + j])
+    c = PG.curve + j * CURVE_MAX
+    if not x > 0.0:  # also NaN: the first point (a NaN source is caught by the rules' finiteness)
+        return prog[c] if x <= 0.0 else x
+    if x >= 1.0:
+        return prog[c + n - 1]
+    f = x * (n - 1)
+    i = int(f)
+    return prog[c + i] + (f - i) * (prog[c + i + 1] - prog[c + i])
+
+
+@kernel
+def program_deltas(values: np.ndarray, prog: np.ndarray, out: np.ndarray) -> None:
+    """The four deltas of one frame into ``out`` from the input vector ``values`` (a program of
+    :data:`PROGRAM`: each source normalised, de-linearised, then the affine part and the curves)."""
+    for i in range(4):
+        out[i] = prog[PG.b + i]
+    k = int(prog[PG.k])
+    for j in range(k):
+        y = prog[PG.scale + j] * values[int(prog[PG.src + j])] + prog[PG.offset + j]
+        th = prog[PG.throw + j]
+        if th > 0.0:  # undo PX4's asin(sin(th) s) / th
+            y = math.sin(min(1.0, max(-1.0, y)) * th) / math.sin(th)
+        for i in range(4):
+            a = prog[PG.A + i * K_MAX + j]
+            if a != 0.0:
+                out[i] += a * y
+    for i in range(4):
+        m = int(prog[PG.curve_src + i])
+        if m >= 0:
+            x = values[int(prog[PG.src + m])]
+            out[i] = prog[PG.curve_scale + i] * (_curve_at(prog, i, x) - prog[PG.curve_offset + i])
+
+
+@kernel
+def program_rotor(values: np.ndarray, prog: np.ndarray) -> float:
+    """The rotor speed setpoint (0..1) of one frame; NaN where the rotor source is not finite or
+    the map has no rotor channel."""
+    m = int(prog[PG.rotor_src])
+    if m < 0:
+        return np.nan
+    v = values[m]
+    if not np.isfinite(v):
+        return np.nan
+    if prog[PG.rotor_mode] == 0.0:
+        return 1.0 if v >= prog[PG.rotor_param] else 0.0
+    return min(1.0, max(0.0, v / prog[PG.rotor_param]))
+
+
+@kernel
+def _apply_rows(V: np.ndarray, prog: np.ndarray, D: np.ndarray) -> None:
+    for r in range(V.shape[0]):
+        program_deltas(V[r], prog, D[r])
+
+
+_CONTROL = re.compile(r"^controls\[(\d+)\]$")
+
+
+def is_control(name: str) -> bool:
+    """Is ``name`` a HIL_ACTUATOR_CONTROLS channel (``controls[i]``)?"""
+    return _CONTROL.match(name) is not None
+
+
+def needs_px4(imap: InputMap) -> bool:
+    """Does a live map need PX4's parameters (its geometry from them, or PX4 actuator names)?"""
+    names = imap.referenced() | ({imap.rotor.source} if imap.rotor else set())
+    return imap.swashplate_from_log or not all(is_control(n) for n in names)
+
+
+def control_channel(name: str) -> int:
+    """The HIL_ACTUATOR_CONTROLS channel of a source named ``controls[i]`` (i in 0..15)."""
+    m = _CONTROL.match(name)
+    if not m or not 0 <= int(m.group(1)) < 16:
+        raise InputMapError(
+            f"source {name!r} is not a HIL_ACTUATOR_CONTROLS channel (controls[0] .. controls[15])"
+        )
+    return int(m.group(1))
 
 
 @dataclass(frozen=True)
 class InputMap:
     """Per delta a :class:`Channel`; optionally a :class:`Swashplate` whose axes are sources named
-    ``swashplate.collective``, ``swashplate.pitch``, ``swashplate.roll``."""
+    ``swashplate.collective``, ``swashplate.pitch``, ``swashplate.roll``, and a :class:`Rotor`."""
 
     channels: tuple[Channel, Channel, Channel, Channel]
     swashplate: Swashplate | None = None
     name: str = ""
     notes: str = ""
     swashplate_from_log: bool = False  # geometry to be read from the log's parameters
+    rotor: Rotor | None = None
     _compiled: tuple = field(default=(), init=False, compare=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -263,23 +455,30 @@ class InputMap:
                     )
                 if self.swashplate is None and not self.swashplate_from_log:
                     raise InputMapError(f"{axis}: source {ch.source!r} needs a [swashplate] table")
+                if ch.curve:
+                    raise InputMapError(f"{axis}: a curve applies to a logged source, not a swashplate axis")
 
-    # -- the compiled affine form ------------------------------------------------------------
+    # -- the compiled form ---------------------------------------------------------------------
     @property
     def uses_swashplate(self) -> bool:
         return any(ch.source.startswith(SWASH_PREFIX) for ch in self.channels)
 
-    def _compile(self) -> tuple:
-        """(sources, A (4, k), b (4,), curves, frame): deltas = A @ values + b, except the channels
-        with a curve (j, source index, curve), which are computed apart."""
+    def _compile(self) -> tuple[tuple[str, ...], np.ndarray]:
+        """(sources, program): the program with source ``j`` at index ``j`` of the input vector."""
         if self.needs_log:
             raise InputMapError("the map takes a curve or its swashplate from the log: resolve it first")
         sources: list[str] = []
+        pre: list[tuple[float, float, float]] = []  # per source: scale, offset, throw [rad]
 
-        def idx(name: str) -> int:
-            if name not in sources:
-                sources.append(name)
-            return sources.index(name)
+        def idx(name: str, norm: tuple[float, float, float] = (1.0, 0.0, 0.0)) -> int:
+            if name in sources:
+                j = sources.index(name)
+                if pre[j] != norm:
+                    raise InputMapError(f"source {name!r} is used both as a servo and as a plain value")
+                return j
+            sources.append(name)
+            pre.append(norm)
+            return len(sources) - 1
 
         swash: dict[str, list[tuple[int, float]]] = {}
         swash_b: dict[str, float] = {}
@@ -287,45 +486,42 @@ class InputMap:
             assert self.swashplate is not None
             sp = self.swashplate
             P = sp.inverse()  # (3, n)
-            cols = [idx(s.source) for s in sp.servos]
+            throw = math.radians(sp.max_throw_deg)
+            cols = [idx(s.source, (*s.normalise(), throw)) for s in sp.servos]
             for a, axis in enumerate(SWASH_AXES):
-                swash[axis] = []
-                swash_b[axis] = 0.0
-                for j, s in enumerate(sp.servos):
-                    sc, off = s.normalise()
-                    swash[axis].append((cols[j], float(P[a, j]) * sc))
-                    swash_b[axis] += float(P[a, j]) * (off - s.trim)
-        terms: list[list[tuple[int, float]]] = []
-        consts: list[float] = []
-        curves: list[tuple[int, int, tuple[float, ...]]] = []
+                swash[axis] = [(cols[j], float(P[a, j])) for j in range(len(sp.servos))]
+                swash_b[axis] = -sum(float(P[a, j]) * s.trim for j, s in enumerate(sp.servos))
+        prog = PROGRAM.new()
+        r = prog[0]
+        r["curve_src"] = -1
         for j, ch in enumerate(self.channels):
             if ch.source.startswith(SWASH_PREFIX):
                 axis = ch.source[len(SWASH_PREFIX) :]
-                terms.append(swash[axis])
-                consts.append(swash_b[axis])
-                if ch.curve:
-                    raise InputMapError(
-                        f"{AXES[j]}: a curve applies to a logged source, not a swashplate axis"
-                    )
+                for m, w in swash[axis]:
+                    r["A"][j, m] += ch.scale * w
+                r["b"][j] = ch.scale * (swash_b[axis] - ch.offset)
+            elif ch.curve:
+                curve = ch.curve
+                assert isinstance(curve, tuple)
+                if len(curve) > CURVE_MAX:
+                    raise InputMapError(f"{AXES[j]}: a curve has at most {CURVE_MAX} points")
+                r["curve_src"][j] = idx(ch.source)
+                r["curve_n"][j] = len(curve)
+                r["curve"][j, : len(curve)] = curve
+                r["curve_scale"][j], r["curve_offset"][j] = ch.scale, ch.offset
             else:
-                terms.append([(idx(ch.source), 1.0)])
-                consts.append(0.0)
-                if ch.curve:
-                    curves.append((j, terms[-1][0][0], ch.curve))  # type: ignore[arg-type]
-        A = np.zeros((4, len(sources)))
-        b = np.zeros(4)
-        for j, ch in enumerate(self.channels):
-            if any(c[0] == j for c in curves):
-                continue
-            for m, w in terms[j]:
-                A[j, m] += ch.scale * w
-            b[j] = ch.scale * (consts[j] - ch.offset)
-        frame = tuple(
-            tuple((m, float(A[j, m])) for m in range(len(sources)) if A[j, m] != 0.0) for j in range(4)
-        )
-        return tuple(sources), A, b, tuple(curves), frame
+                r["A"][j, idx(ch.source)] += ch.scale
+                r["b"][j] = -ch.scale * ch.offset
+        if len(sources) > K_MAX:
+            raise InputMapError(f"an input map reads at most {K_MAX} sources ({len(sources)} given)")
+        r["k"] = len(sources)
+        r["src"][: len(sources)] = np.arange(len(sources))
+        for j, (sc, off, th) in enumerate(pre):
+            r["scale"][j], r["offset"][j], r["throw"][j] = sc, off, th
+        r["rotor_src"] = -1
+        return tuple(sources), PROGRAM.flat(prog).copy()
 
-    def compiled(self) -> tuple:
+    def compiled(self) -> tuple[tuple[str, ...], np.ndarray]:
         if not self._compiled:
             object.__setattr__(self, "_compiled", self._compile())
         return self._compiled
@@ -335,29 +531,36 @@ class InputMap:
         """The source names, in the order :meth:`apply` and :meth:`apply_frame` take them."""
         return self.compiled()[0]
 
+    def program(self, channel_of: Callable[[str], int] = control_channel) -> np.ndarray:
+        """The program for a live input vector: ``channel_of(source)`` is each source's index in it
+        (default: sources named ``controls[i]``, HIL_ACTUATOR_CONTROLS' channels), the rotor channel
+        included (required)."""
+        sources, prog = self.compiled()
+        out = prog.copy()
+        for j, name in enumerate(sources):
+            out[PG.src + j] = channel_of(name)
+        if self.rotor is None:
+            raise InputMapError(f"input map {self.name or ''}: no rotor channel (a [inputs] 'rotor' table)")
+        out[PG.rotor_src] = channel_of(self.rotor.source)
+        out[PG.rotor_mode] = ROTOR_MODES.index(self.rotor.mode)
+        out[PG.rotor_param] = self.rotor.threshold if self.rotor.mode == "switch" else self.rotor.full
+        return out
+
     def apply(self, values: np.ndarray) -> np.ndarray:
-        """Deltas (..., 4) from source values (..., k) in :attr:`sources` order (vectorised)."""
-        _, A, b, curves, _ = self.compiled()
+        """Deltas (..., 4) from source values (..., k) in :attr:`sources` order."""
+        _, prog = self.compiled()
         V = np.asarray(values, dtype=float)
-        D = V @ A.T + b
-        for j, m, curve in curves:
-            ch = self.channels[j]
-            D[..., j] = ch.scale * (_interp_curve(V[..., m], curve) - ch.offset)
-        return D
+        flat = np.ascontiguousarray(V.reshape(-1, V.shape[-1]) if V.ndim else V.reshape(1, 1))
+        D = np.zeros((flat.shape[0], 4))
+        _apply_rows(flat, prog, D)
+        return D.reshape(*V.shape[:-1], 4)
 
     def apply_frame(self, values: Sequence[float]) -> tuple[float, float, float, float]:
-        """Deltas of one frame from its source values in :attr:`sources` order (plain Python)."""
-        _, _, b, curves, frame = self.compiled()
-        out = [float(b[0]), float(b[1]), float(b[2]), float(b[3])]
-        for j in range(4):
-            acc = out[j]
-            for m, w in frame[j]:
-                acc += w * values[m]
-            out[j] = acc
-        for j, m, curve in curves:
-            ch = self.channels[j]
-            out[j] = ch.scale * (float(_interp_curve(values[m], curve)) - ch.offset)
-        return out[0], out[1], out[2], out[3]
+        """Deltas of one frame from its source values in :attr:`sources` order."""
+        _, prog = self.compiled()
+        out = np.zeros(4)
+        program_deltas(np.asarray(values, dtype=float), prog, out)
+        return float(out[0]), float(out[1]), float(out[2]), float(out[3])
 
     def apply_sources(self, sources: Mapping[str, np.ndarray]) -> np.ndarray:
         """Deltas (n, 4) from a mapping of source name to samples (n,); missing sources named."""
@@ -375,29 +578,76 @@ class InputMap:
         sp = self.swashplate
         if sp is None:
             return None
-        S = np.column_stack(
-            [
-                s.normalise()[0] * np.asarray(sources[s.source], dtype=float) + s.normalise()[1] - s.trim
-                for s in sp.servos
-            ]
-        )
+        th = math.radians(sp.max_throw_deg)
+        cols = []
+        for s in sp.servos:
+            y = s.normalise()[0] * np.asarray(sources[s.source], dtype=float) + s.normalise()[1]
+            if th > 0.0:
+                y = np.sin(np.clip(y, -1.0, 1.0) * th) / math.sin(th)
+            cols.append(y - s.trim)
+        S = np.column_stack(cols)
         M = sp.matrix()
         return S - (S @ sp.inverse().T) @ M.T
 
+    # -- the forward direction ----------------------------------------------------------------
+    def outputs(
+        self,
+        deltas: Sequence[float],
+        run: float,
+        channel_of: Callable[[str], int] = control_channel,
+        n: int = 16,
+    ) -> np.ndarray:
+        """The ``n`` output values a flight controller mixing as this map assumes sends for
+        ``deltas`` and the rotor command ``run`` (0..1): each source's value that the map reads back
+        as the deltas (the swashplate mixed forward, servo linearisation and normalisation undone
+        backwards), placed by ``channel_of``. A switch rotor gets 1 (or its threshold if above) when
+        ``run``, a governor ``run`` times its full-speed value. Channels with a curve cannot be
+        mixed forward."""
+        if self.needs_log:
+            raise InputMapError("the map takes a curve or its swashplate from the log: resolve it first")
+        values: dict[str, float] = {}
+        axes = {a: 0.0 for a in SWASH_AXES}
+        for j, ch in enumerate(self.channels):
+            if ch.curve:
+                raise InputMapError(f"{AXES[j]}: a channel with a curve cannot be mixed forward")
+            v = float(deltas[j]) / ch.scale + ch.offset
+            if ch.source.startswith(SWASH_PREFIX):
+                axes[ch.source[len(SWASH_PREFIX) :]] = v
+            else:
+                values[ch.source] = v
+        sp = self.swashplate
+        if sp is not None and self.uses_swashplate:
+            th = math.radians(sp.max_throw_deg)
+            pos = sp.matrix() @ np.array([axes[a] for a in SWASH_AXES]) + sp.trims
+            for s, y in zip(sp.servos, pos, strict=True):
+                if th > 0.0:  # PX4's getLinearServoOutput
+                    y = math.asin(math.sin(th) * min(1.0, max(-1.0, float(y)))) / th
+                sc, off = s.normalise()
+                values[s.source] = (float(y) - off) / sc
+        r = self.rotor
+        if r is not None:
+            values[r.source] = (
+                (max(r.threshold, 1.0) if run >= 0.5 else 0.0) if r.mode == "switch" else run * r.full
+            )
+        out = np.zeros(n)
+        for name, v in values.items():
+            out[channel_of(name)] = v
+        return out
+
     # -- variants -----------------------------------------------------------------------------
     def with_swashplate(self, sp: Swashplate) -> InputMap:
-        return InputMap(self.channels, sp, self.name, self.notes, False)
+        return replace(self, swashplate=sp, swashplate_from_log=False)
 
     def with_curves(self, curve: tuple[float, ...]) -> InputMap:
         """Channels whose curve is to come from the log get ``curve``."""
         chans = tuple(replace(c, curve=curve) if c.curve == LOG_CURVE else c for c in self.channels)
-        return InputMap(chans, self.swashplate, self.name, self.notes, self.swashplate_from_log)  # type: ignore[arg-type]
+        return replace(self, channels=chans)
 
     def with_channel(self, axis: str, **changes: Any) -> InputMap:
         j = AXES.index(axis)
         chans = list(self.channels)
         chans[j] = replace(chans[j], **changes)
-        return InputMap(tuple(chans), self.swashplate, self.name, self.notes, self.swashplate_from_log)  # type: ignore[arg-type]
+        return replace(self, channels=tuple(chans))
 
     def referenced(self) -> set[str]:
         """Every source the map names (the channels' and the swashplate servos'), resolved or not."""
@@ -420,6 +670,11 @@ class InputMap:
             s += f" - {c.offset:g})" if c.offset else ")"
             parts.append(s)
         sp = f"; swashplate {self.swashplate.kind}" if self.swashplate is not None else ""
+        r = self.rotor
+        if r is not None:
+            sp += f"; rotor {r.mode} from {r.source}" + (
+                f" (run at >= {r.threshold:g})" if r.mode == "switch" else f" (nominal speed at {r.full:g})"
+            )
         return "; ".join(parts) + sp
 
 
@@ -428,7 +683,8 @@ class InputMap:
 _CHANNEL_KEYS = {"source", "sign", "gain", "offset", "curve"}
 _SERVO_KEYS = {"source", "angle_deg", "arm_length", "collective", "trim", "reversed", "pwm"}
 _SWASH_KEYS = {"type", "geometry", "sources", "servos", "phase_deg", "collective_reversed", "pwm", "reversed"}
-_TOP_KEYS = {"name", "notes", "swashplate", *AXES}
+_ROTOR_KEYS = {"source", "mode", "threshold", "full"}
+_TOP_KEYS = {"name", "notes", "swashplate", "rotor", *AXES}
 
 
 def _number(where: str, key: str, v: Any, positive: bool = False) -> float:
@@ -550,6 +806,23 @@ def _swashplate(where: str, raw: Any) -> tuple[Swashplate | None, bool]:
     return sp, False
 
 
+def _rotor(where: str, raw: Any) -> Rotor:
+    if not isinstance(raw, dict):
+        raise InputMapError(f'{where}: must be a table such as {{ source = "controls[4]", mode = "switch" }}')
+    _unknown(where, raw, _ROTOR_KEYS)
+    src = raw.get("source")
+    if not isinstance(src, str) or not src:
+        raise InputMapError(f"{where}: 'source' must name the rotor's command (a string)")
+    mode = raw.get("mode", "switch")
+    if mode not in ROTOR_MODES:
+        raise InputMapError(f"{where}: 'mode' must be one of {', '.join(ROTOR_MODES)}, got {mode!r}")
+    if (mode == "switch" and "full" in raw) or (mode == "governor" and "threshold" in raw):
+        raise InputMapError(f"{where}: a switch takes 'threshold', a governor 'full'")
+    threshold = _number(where, "threshold", raw.get("threshold", 0.5))
+    full = _number(where, "full", raw.get("full", 1.0), positive=True)
+    return Rotor(src, mode, threshold, full)
+
+
 def from_dict(raw: Any, where: str = "inputs") -> InputMap:
     """Validate an ``[inputs]`` table and build its :class:`InputMap`."""
     if not isinstance(raw, dict):
@@ -565,7 +838,8 @@ def from_dict(raw: Any, where: str = "inputs") -> InputMap:
     for key in ("name", "notes"):
         if key in raw and not isinstance(raw[key], str):
             raise InputMapError(f"{where}: '{key}' must be a string")
-    return InputMap(chans, sp, str(raw.get("name", "")), str(raw.get("notes", "")), from_log)  # type: ignore[arg-type]
+    rotor = _rotor(f"{where}.rotor", raw["rotor"]) if "rotor" in raw else None
+    return InputMap(chans, sp, str(raw.get("name", "")), str(raw.get("notes", "")), from_log, rotor)  # type: ignore[arg-type]
 
 
 def shipped() -> dict[str, Path]:

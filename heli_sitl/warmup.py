@@ -82,6 +82,8 @@ def _autopilot() -> None:
 
 
 def _diagnosis() -> None:
+    import numpy as np
+
     from heli_sitl.diagnose.flight import FlightPlan, fly
     from heli_sitl.diagnose.run import diagnose
     from heli_sitl.effects import EffectSet
@@ -89,6 +91,11 @@ def _diagnosis() -> None:
 
     vehicle = load_vehicle()  # the shortest flight it accepts, located and replayed (no fits: same kernels)
     diagnose(fly(vehicle, EffectSet(), FlightPlan(duration_s=14.0), seed=1), vehicle, candidates=[])
+    from heli_sitl import inputmap as im
+
+    direct = im.load("heli-sitl-direct")  # a log's inputs through its input map (the log readers)
+    direct.apply(np.zeros((2, 4)))
+    direct.apply_frame([0.0] * 4)
 
 
 @dataclass(frozen=True)

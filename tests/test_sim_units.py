@@ -367,14 +367,15 @@ def test_actuator_rules_on_messages_and_on_arrays():
         ([0.0, 0.0, 0.0, 0.0, nan], 127, [0.2, 0.2, 0.2, 0.2], [0, 0, 0, 0], False, False, 1, 0),  # run held
     ]
     cmd = np.zeros(1, dtype=actuators.ACTUATOR_STATE)
-    cmd[0]["run_cmd"] = True
+    cmd[0]["rotor_sp"] = 1.0
     for c, mode, u0, u1, run, armed, nonfinite, clamped in cases:
         u = np.array(u0, dtype=float)
         controls = np.zeros(16)
         controls[:5] = c
-        actuators.apply_controls(controls, mode, u, cmd)
+        actuators.apply_controls(controls, mode, actuators.DIRECT, u, cmd)
         assert np.array_equal(u, np.array(u1, dtype=float))
-        assert (bool(cmd[0]["run_cmd"]), bool(cmd[0]["armed"])) == (run, armed)
+        assert (cmd[0]["rotor_sp"] == 1.0, bool(cmd[0]["armed"])) == (run, armed)
+        assert actuators.rotor_setpoint(cmd) == (1.0 if run and armed else 0.0)
         assert (cmd[0]["nonfinite"], cmd[0]["clamped"]) == (nonfinite, clamped)
         assert bool(actuators.rotor_run(cmd)) == (run and armed)
     # the same messages in sequence from centred inputs and a stopped rotor

@@ -217,9 +217,7 @@ def _source(topics: dict[str, C.Topic], name: str, params: dict) -> tuple[np.nda
             tp = topics["actuator_controls_0"]
             return tp.t, np.asarray(tp.fields[f"control[{j}]"], dtype=float)
         return f"{name} (vehicle_torque_setpoint / vehicle_thrust_setpoint, or actuator_controls_0)"
-    if name == "tail":
-        ca = int(params.get("CA_AIRFRAME", 10))
-        name = "actuator_servos.control[0]" if ca == 11 else "actuator_motors.control[1]"
+    name = im.px4_alias(name, params)
     m = _FIELD.match(name)
     if not m:
         return f"{name} (not a topic.field name)"

@@ -4,10 +4,16 @@ The state is the speed ratio omega = Omega_mr / Omega_mr,nominal (the paper's 19
 enters the model as e[omega_ratio]: thrust, inflow, power and torque of both rotors follow the
 rotor speed, and a stopped rotor produces none.
 
-Run-up: a governor soft start raises the speed linearly from 0 to nominal in ``run_up_s`` (default
-8 s, typical of hobby governors for a 90-size nitro helicopter, which take 5-15 s). Stop: the
-speed falls linearly to zero in ``spool_down_s`` (default 12 s, engine cut, rotor coasting against
-its profile drag). With the run command on and the rotor at speed, the governor holds it nominal.
+The command is a speed setpoint (a ratio of nominal, 0..1) that the engine and governor follow
+within two rates. Run-up: the speed rises at most at nominal / ``run_up_s`` (default 8 s, the
+soft start of hobby governors for a 90-size nitro helicopter, which take 5-15 s). Stop or slow
+down: the speed falls at most at nominal / ``spool_down_s`` (default 12 s, engine cut, rotor
+coasting against its profile drag). At its setpoint the governor holds the speed there.
+
+A run switch (the bundled autopilot's ``controls[4]``) is the setpoint 1 or 0: the rotor runs up
+in ``run_up_s`` on its own. A governor setpoint from the throttle (PX4's main motor output, which
+PX4 ramps from 0 over ``COM_SPOOLUP_TIME``, 10 s in its helicopter defaults) is followed as it
+ramps, so the rotor reaches nominal speed when PX4's spool-up completes and PX4 takes it as ready.
 """
 
 from __future__ import annotations
@@ -28,12 +34,12 @@ class RotorConfig:
 
 
 @kernel
-def spool(omega: float, run: bool, gain: float, loss: float) -> float:
-    """The speed ratio one step later with the run command ``run`` (``gain``, ``loss``: the step's
-    :meth:`RotorConfig.steps`)."""
-    if run:
-        return min(1.0, omega + gain)
-    return max(0.0, omega - loss)
+def spool(omega: float, setpoint: float, gain: float, loss: float) -> float:
+    """The speed ratio one step later towards ``setpoint`` (0..1), rising by at most ``gain`` and
+    falling by at most ``loss`` (the step's :meth:`RotorConfig.steps`)."""
+    if omega < setpoint:
+        return min(setpoint, omega + gain)
+    return max(setpoint, omega - loss)
 
 
 @kernel

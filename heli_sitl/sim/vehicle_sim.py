@@ -199,7 +199,7 @@ WD = WIND.offsets
 def period_step(
     z: np.ndarray,
     u: np.ndarray,
-    run: bool,
+    rotor_sp: float,
     buf: np.ndarray,
     p: np.ndarray,
     q: np.ndarray,
@@ -232,7 +232,7 @@ def period_step(
         e[S.WIND_N] = wbuf[WD.value]
         e[S.WIND_E] = wbuf[WD.value + 1]
         e[S.WIND_D] = wbuf[WD.value + 2]
-    omega = rotor.spool(buf[V.omega], run, buf[V.gain], buf[V.loss])
+    omega = rotor.spool(buf[V.omega], rotor_sp, buf[V.gain], buf[V.loss])
     buf[V.omega] = omega
     e[S.OMEGA_RATIO] = omega
     work = buf[V.work : V.work + WORK_ROWS * WORK_COLS].reshape((WORK_ROWS, WORK_COLS))
@@ -320,7 +320,7 @@ class VehicleSim:
             psi=config.start.heading,
         )
         self.u = np.zeros(S.N_INPUTS)  # servo commands as received
-        self.run = False  # rotor run command (after the armed gate)
+        self.run = 0.0  # rotor speed setpoint, 0..1 (after the armed gate; True/False: run/stop)
         rc = config.rotor
         self.rec = VEHICLE.new()  # read by name; the arrays below are views of it
         self.buf = VEHICLE.flat(self.rec)  # the same memory as the compiled period reads it
@@ -405,22 +405,22 @@ class VehicleSim:
         v = self.v_ned_now
         return float(v[0]), float(v[1]), float(v[2])
 
-    def set_inputs(self, u: np.ndarray, run: bool) -> None:
-        """Hold servo inputs ``u`` (4) and the rotor run command from now on."""
+    def set_inputs(self, u: np.ndarray, run: float) -> None:
+        """Hold servo inputs ``u`` (4) and the rotor speed setpoint (or run command) from now on."""
         self.u[:] = u
-        self.run = bool(run)
+        self.run = float(run)
 
     def advance(self) -> Touchdown | None:
         """One sensor period of physics; returns a touchdown event if one happened in it."""
         if not self._fast:
             return self._advance_effects()
         sink = self.v_ned_now[2]
-        code = period_step(self.z, self.u, self.run, *self._step_args)
+        code = period_step(self.z, self.u, float(self.run), *self._step_args)
         while code < 0:  # the Dryden filters need a new discretization or noise block first
             w = self.wind
             height = -self.x[S.Z_N] - self.config.skids.height
             w.dryden.prepare(-code, height, wind_airspeed(w.steady, self.v_ned_now))  # type: ignore[union-attr]
-            code = period_step(self.z, self.u, self.run, *self._step_args)
+            code = period_step(self.z, self.u, float(self.run), *self._step_args)
         return self._after(code, sink)
 
     def _after(self, code: int, sink: float) -> Touchdown | None:
@@ -441,7 +441,7 @@ class VehicleSim:
         """:meth:`advance` with effect objects or actuator delays (step by step in Python)."""
         x = self.x
         t = self.t
-        self.omega = rotor.spool(self.omega, self.run, self.rec["gain"][0], self.rec["loss"][0])
+        self.omega = rotor.spool(self.omega, float(self.run), self.rec["gain"][0], self.rec["loss"][0])
         e = self.e
         if self.wind.dryden is not None:
             e[S.WIND_N : S.WIND_D + 1] = self.wind.step(-x[S.Z_N] - self.config.skids.height, self.v_ned_now)

@@ -27,6 +27,7 @@ COMMANDS: dict[str, str] = {
     "run": "run_commands",
     "sim": "sim_commands",
     "monitor": "sim_commands",
+    "px4-airframe": "px4_commands",
     "warm-up": "warmup_commands",
 }
 
@@ -41,6 +42,7 @@ COMPILES: dict[str, tuple[str, ...]] = {
     "fly": ("sitl", "autopilot"),
     "run": ("sitl", "autopilot"),
     "sim": ("sitl",),
+    "px4-airframe": ("model",),
 }
 
 

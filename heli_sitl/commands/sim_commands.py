@@ -53,6 +53,16 @@ def add_parser(sub: Any, name: str) -> None:
         )  # fmt: skip
         p.add_argument("--no-zenoh", action="store_true", help="do not publish on zenoh")
         p.add_argument("--resend", type=float, default=0.2, metavar="S", help="re-send wait, wall seconds")
+        p.add_argument(
+            "--inputs", metavar="MAP",
+            help="how HIL_ACTUATOR_CONTROLS is read: a shipped input map (heli-sitl-direct, the default; "
+            "px4-helicopter-servos for PX4) or an input map TOML file",
+        )  # fmt: skip
+        p.add_argument(
+            "--px4-params", metavar="FILE",
+            help="PX4 parameters the input map takes its outputs and swashplate from: an airframe script "
+            "or a QGroundControl .params file (default: the shipped HeLion airframe)",
+        )  # fmt: skip
         p.add_argument("--cpu", type=int, metavar="N", help="pin the process to CPU N")
         p.add_argument("--quiet", action="store_true", help="no periodic progress lines")
         p.add_argument(
@@ -92,6 +102,24 @@ def _speed(text: str) -> float | None:
     if not (math.isfinite(v) and v > 0):
         raise CliError(f"--speed must be positive, got {text!r}")
     return v
+
+
+def _inputs(name: str | None, px4_params: str | None) -> tuple[Any, str]:
+    """The compiled input program of ``--inputs`` (None: the direct map) and the map's name."""
+    from heli_sitl import inputmap as im
+    from heli_sitl import px4
+    from heli_sitl.cli import CliError
+
+    if name is None:
+        if px4_params is not None:
+            raise CliError("--px4-params needs --inputs (a PX4 map, e.g. px4-helicopter-servos)")
+        return None, "heli-sitl-direct"
+    try:
+        imap, channel_of = px4.live_map(name, px4_params)
+        program = imap.program(channel_of)
+    except (im.InputMapError, px4.Px4ParamsError) as exc:
+        raise CliError(f"--inputs {name}: {exc}") from None
+    return program, imap.name or str(name)
 
 
 def cmd_sim(args: argparse.Namespace) -> int:
@@ -152,6 +180,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
     for path in (args.tlog, args.csv):
         if path is not None and not Path(path).resolve().parent.is_dir():
             raise CliError(f"{path}: the directory does not exist")
+    program, inputs_name = _inputs(args.inputs, args.px4_params)
     opts = ServerOptions(
         host=args.host,
         port=port,
@@ -160,6 +189,8 @@ def cmd_sim(args: argparse.Namespace) -> int:
         compid=args.compid,
         speed=speed,
         resend_s=args.resend,
+        inputs=program,
+        inputs_name=inputs_name,
         duration_s=args.duration,
         tlog=Path(args.tlog) if args.tlog else None,
         csv=Path(args.csv) if args.csv else None,

@@ -49,6 +49,8 @@ class ServerOptions:
     compid: int = 51
     speed: float | None = None  # None: as fast as possible
     resend_s: float = 0.2  # wall-clock wait before the pending HIL_SENSOR is sent again
+    inputs: np.ndarray | None = None  # the input map's program (inputmap.InputMap.program); None: direct
+    inputs_name: str = "heli-sitl-direct"
     duration_s: float | None = None  # stop after this much simulated time
     tlog: Path | None = None
     tlog_truth_hz: float = 50.0  # HIL_STATE_QUATERNION written to the tlog at least this often
@@ -68,7 +70,7 @@ class ServerOptions:
 STAT_NAMES = (
     "frames_sent", "lockstep_steps", "freewheel_steps", "resends", "stale_answers", "clamped",
     "nonfinite", "bad_data", "ignored_messages", "commands", "connections", "disconnects",
-    "send_failures", "touchdowns", "hard_landings", "gps_fix_losses", "diverged",
+    "send_failures", "touchdowns", "hard_landings", "gps_fix_losses", "diverged", "resends_withheld",
 )  # fmt: skip
 
 
@@ -126,7 +128,10 @@ class SitlServer:
         self._next_sim_us = 0
         # inputs as received (after clamping), rotor run after the armed gate
         self.u = self.sim.u  # the servo inputs the vehicle holds
-        self.cmd = np.zeros(1, dtype=actuators.ACTUATOR_STATE)  # run command and armed flag held
+        self.cmd = np.zeros(1, dtype=actuators.ACTUATOR_STATE)  # rotor setpoint and armed flag held
+        # HIL_ACTUATOR_CONTROLS -> the deltas and the rotor setpoint (heli_sitl.inputmap)
+        self._program = options.inputs if options.inputs is not None else actuators.DIRECT
+        self.client_autopilot = lockstep.CLIENT_UNKNOWN  # MAV_AUTOPILOT of the client's HEARTBEAT
         self._controls = np.zeros(16)  # the last HIL_ACTUATOR_CONTROLS' controls
         self.lockstep = False  # becomes True at the first HIL_ACTUATOR_CONTROLS
         self.last_answered_us = -1
@@ -282,6 +287,7 @@ class SitlServer:
         self.stats["connections"] += 1
         self.mav.seq = 0
         self._rest = b""  # a fresh stream
+        self.client_autopilot = lockstep.CLIENT_UNKNOWN
         self._say(f"client connected from {addr[0]}:{addr[1]}" if addr else "client connected")
         self._announce("client", connections=self.stats["connections"])
         self._pace_wall, self._pace_us = time.perf_counter(), self.sim.t_us
@@ -362,8 +368,11 @@ class SitlServer:
             if not data:
                 self._rtf_wall += now - t_wall
                 t_wall = now
-                self.stats["resends"] += 1
-                self._send([self.pending])
+                if lockstep.resends_to(self.client_autopilot):
+                    self.stats["resends"] += 1
+                    self._send([self.pending])
+                else:
+                    self.stats["resends_withheld"] += 1
                 self._check_new_client()
                 self._progress()
                 continue
@@ -428,6 +437,8 @@ class SitlServer:
                 mid = (arr[s + 7] | arr[s + 8] << 8 | arr[s + 9] << 16) if arr[s] == 0xFD else arr[s + 5]
                 if mid == D.MSG_HIL_ACTUATOR_CONTROLS and arr[s] == 0xFD:
                     self._on_actuator(arr, s, buf[s : s + n])
+                elif mid == D.MSG_HEARTBEAT:
+                    self._on_heartbeat(arr, s)
                 elif mid == D.MSG_COMMAND_LONG:
                     msg = decode_frame(self.mav, buf[s : s + n])
                     if msg is None:
@@ -443,6 +454,17 @@ class SitlServer:
                 break
         self._rest = buf[i:] if i < len(buf) else b""
 
+    def _on_heartbeat(self, arr: np.ndarray, start: int) -> None:
+        """The client's HEARTBEAT: its MAV_AUTOPILOT decides the re-send rule (PX4's simulator
+        module sends one when it starts)."""
+        head, length = (10, int(arr[start + 1])) if arr[start] == 0xFD else (6, int(arr[start + 1]))
+        autopilot = int(arr[start + head + 5]) if length > 5 else 0  # MAVLink 2 trims trailing zeros
+        if autopilot != self.client_autopilot:
+            self.client_autopilot = autopilot
+            if not lockstep.resends_to(autopilot):
+                self._say("the client is PX4: a silent client is waited for, its frame not re-sent")
+            self._announce("client_autopilot", autopilot=autopilot)
+
     def _on_actuator(self, arr: np.ndarray, start: int, frame: bytes) -> None:
         """A HIL_ACTUATOR_CONTROLS frame: the lockstep rule, then the actuator rules, then a step."""
         if self.tlog is not None:
@@ -451,7 +473,7 @@ class SitlServer:
         if lockstep.is_stale(t, self.sim.t_us, self.period_us):
             self.stats["stale_answers"] += 1
             return
-        actuators.apply_controls(self._controls, mode, self.u, self.cmd)
+        actuators.apply_controls(self._controls, mode, self._program, self.u, self.cmd)
         c = self.cmd[0]
         self.stats["nonfinite"] += int(c["nonfinite"])
         self.stats["clamped"] += int(c["clamped"])
@@ -541,7 +563,7 @@ class SitlServer:
 
     def _advance(self) -> None:
         sim = self.sim
-        sim.run = bool(actuators.rotor_run(self.cmd))  # sim.u is self.u: the inputs are held as received
+        sim.run = float(actuators.rotor_setpoint(self.cmd))  # sim.u is self.u: inputs held as received
         recording = self.options.csv is not None and (sim.frame % self.options.csv_every) == 0
         if recording:
             x_prev, t_prev = sim.x.copy(), sim.t_us
@@ -840,8 +862,9 @@ def _warm_up() -> None:
     scan(received, 0, 0, D.CRC_EXTRAS, np.zeros((1, 2), dtype=np.int64))
     codecs.hil_actuator_controls_unpack(received, 0, c, f32)
     lockstep.is_stale(0, 0, 4000)
-    actuators.apply_controls(c, 0, np.zeros(4), cmd)
+    actuators.apply_controls(c, 0, actuators.DIRECT, np.zeros(4), cmd)
     actuators.rotor_run(cmd)
+    actuators.rotor_setpoint(cmd)
     messages.hil_sensor_frame(buf, 0, 0, np.zeros(13), 0, 0, 1, 1, f32)
     z3 = np.zeros(3)
     messages.hil_state_quaternion_frame(

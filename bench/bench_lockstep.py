@@ -165,7 +165,10 @@ def profile(n: int = 5000) -> dict[str, float]:
     cmd = np.zeros(1, dtype=actuators.ACTUATOR_STATE)
     timeit(
         "decode and apply HIL_ACTUATOR_CONTROLS (compiled, from Python)",
-        lambda: (codecs.hil_actuator_controls_unpack(arr, 0, c, f32), actuators.apply_controls(c, 0, u, cmd)),
+        lambda: (
+            codecs.hil_actuator_controls_unpack(arr, 0, c, f32),
+            actuators.apply_controls(c, 0, actuators.DIRECT, u, cmd),
+        ),
     )
     parser = D.link(255, 1)
     timeit("  the same decode with pymavlink parse_buffer", lambda: parser.parse_buffer(answer))

@@ -56,7 +56,10 @@ def at_rest(tmp_path_factory):
         _, hs = c.frame()
         for _ in range(5000):  # 20 s
             c.send_controls(hs.time_usec, (0.0, 0.0, 0.45, 0.0), False)
-            others, hs = c.frame()
+            others, nxt = c.frame()
+            while nxt.time_usec <= hs.time_usec:  # a copy re-sent while this client was descheduled
+                others, nxt = c.frame()
+            hs = nxt
             sensors.append(hs)
             gps += [(m, hs.time_usec) for m in others if m.get_msgId() == MSG_HIL_GPS]
         c.close()

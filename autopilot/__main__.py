@@ -1,7 +1,7 @@
 """``heli-autopilot``: the autopilot process. Connects to the SITL, answers every sensor frame.
 
 heli-autopilot [--instance N] [--host H] [--port P] [--gcs-bind PORT] [--gcs-target HOST:PORT]
-               [--no-gcs] [--log DIR] [--log-truth] [--vehicle FILE]
+               [--no-gcs] [--log DIR] [--log-truth] [--vehicle FILE] [--mixer MAP [--px4-params FILE]]
 """
 
 from __future__ import annotations
@@ -50,6 +50,12 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         "--log-truth", action="store_true", help="ask the SITL for ground truth and log it (scoring)"
     )
     p.add_argument("--connect-timeout", type=float, default=30.0, help="wall seconds to wait for the SITL")
+    p.add_argument(
+        "--mixer", metavar="MAP",
+        help="send outputs as a flight controller mixing for this input map would (the SITL's --inputs, "
+        "e.g. px4-helicopter-servos) instead of the four deltas and the run command",
+    )  # fmt: skip
+    p.add_argument("--px4-params", metavar="FILE", help="the mixer's PX4 parameters (default: airframe)")
     return p.parse_args(argv)
 
 
@@ -58,6 +64,23 @@ def _check_ports(args: argparse.Namespace) -> None:
     for name, port in (("--port", args.port), ("--gcs-bind", args.gcs_bind)):
         if not 0 <= port + args.instance <= 65535:
             raise ValueError(f"{name} {port} + --instance {args.instance} is not a port (0 to 65535)")
+
+
+def _mixer(args: argparse.Namespace):
+    """The ``--mixer`` as (deltas, run) -> 16 outputs, or None for the direct outputs."""
+    if args.mixer is None:
+        if args.px4_params is not None:
+            raise ValueError("--px4-params needs --mixer")
+        return None
+    from heli_sitl import inputmap as im
+    from heli_sitl import px4
+
+    try:
+        imap, channel_of = px4.live_map(args.mixer, args.px4_params)
+        imap.outputs([0.0] * 4, 0.0, channel_of)  # every source placed, or one clear error now
+    except (im.InputMapError, px4.Px4ParamsError) as exc:
+        raise ValueError(f"--mixer {args.mixer}: {exc}") from None
+    return lambda deltas, run: imap.outputs(deltas, run, channel_of)
 
 
 def _targets(args: argparse.Namespace) -> tuple[tuple[str, int], ...]:
@@ -83,6 +106,7 @@ def run(args: argparse.Namespace) -> int:
     from heli_sitl.model.trim import TrimError
 
     _check_ports(args)
+    mixer = _mixer(args)
     try:
         ap = Autopilot(load_vehicle(args.vehicle))
     except TrimError as exc:  # a vehicle that cannot hover cannot be flown
@@ -106,8 +130,9 @@ def run(args: argparse.Namespace) -> int:
 
     def connect() -> SimLink:
         return SimLink(
-            args.host, args.port + args.instance, connect_timeout=args.connect_timeout, unix_path=args.unix
-        )
+            args.host, args.port + args.instance, connect_timeout=args.connect_timeout, unix_path=args.unix,
+            mixer=mixer,
+        )  # fmt: skip
 
     link = connect()
     if args.log_truth:

@@ -11,6 +11,9 @@ from __future__ import annotations
 
 import socket
 import time
+from collections.abc import Callable, Sequence
+
+import numpy as np
 
 from heli_sitl.mavlink import mavlink
 from heli_sitl.mavlink.codecs import pack_hil_actuator_controls
@@ -55,6 +58,7 @@ class SimLink:
         port: int = 4560,
         connect_timeout: float = 30.0,
         unix_path: str | None = None,
+        mixer: Callable[[Sequence[float], float], np.ndarray] | None = None,
     ) -> None:
         self.host, self.port = host, port
         where = f"unix:{unix_path}" if unix_path else f"{host}:{port}"
@@ -75,6 +79,7 @@ class SimLink:
         self.mav.robust_parsing = True
         self.decoder = StreamDecoder(self.mav, FAST_IDS)
         self._controls = [0.0] * 16
+        self.mixer = mixer  # (deltas, run) -> the 16 outputs; None: the deltas and run themselves
         self.broken = False
 
     def receive(self, timeout: float = 5.0) -> list:
@@ -95,10 +100,14 @@ class SimLink:
         return self.decoder.feed(data)
 
     def send_actuators(self, time_usec: int, controls, armed: bool, custom_mode: int) -> None:
-        """HIL_ACTUATOR_CONTROLS answering the frame ``time_usec``: lockstep flag, armed flag in mode."""
+        """HIL_ACTUATOR_CONTROLS answering the frame ``time_usec``: lockstep flag, armed flag in mode;
+        ``controls`` the four deltas and the rotor run command, mixed if the link has a mixer."""
         c = self._controls
-        for i in range(5):
-            c[i] = float(controls[i])
+        if self.mixer is not None:
+            c = self.mixer(controls[:4], float(controls[4]))
+        else:
+            for i in range(5):
+                c[i] = float(controls[i])
         mode = CUSTOM_FLAG | (ARMED_FLAG if armed else 0)
         buf = pack_hil_actuator_controls(self.mav, time_usec, c, mode, LOCKSTEP_FLAG)
         try:

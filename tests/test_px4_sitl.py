@@ -132,13 +132,19 @@ def _expected_tail(par: dict, tail: float) -> float:
     return -2.0 * (tail - 0.5) if int(par["CA_AIRFRAME"]) == 10 else -tail
 
 
+def _px4_heartbeat(c: SimClient) -> bytes:
+    """The HEARTBEAT PX4's simulator module sends when it starts (``SimulatorMavlink::send_heartbeat``:
+    type 0, autopilot 12 = MAV_AUTOPILOT_PX4)."""
+    return pack(c.mav, c.mav.heartbeat_encode(0, mavlink.MAV_AUTOPILOT_PX4, 0, 0, 0))
+
+
 CASES = ["H3-120 (shipped airframe)", "H3-140 tail ESC (script)", "H4 (QGC .params)"]
 
 
 @pytest.mark.parametrize("case", CASES)
 def test_px4_mixed_outputs_reach_the_model_as_the_commanded_deltas(tmp_path, case):
     csv = tmp_path / "truth.csv"
-    args = ["--speed", "max", "--no-zenoh", "--csv", str(csv)]
+    args = ["--speed", "max", "--no-zenoh", "--no-freewheel", "--csv", str(csv)]
     if case.startswith("H3-120"):
         par = _shipped_params()
         args += ["--inputs", "px4-helicopter-servos"]  # the airframe by default
@@ -154,6 +160,7 @@ def test_px4_mixed_outputs_reach_the_model_as_the_commanded_deltas(tmp_path, cas
     p = start_sitl(*args)
     try:
         c = SimClient(port=p.port)
+        c.sock.sendall(_px4_heartbeat(c))  # as PX4's simulator module starts: no frame re-sent to it
         _, hs = c.frame()
         expected = []
         for col, pitch, roll, yaw in COMMANDS:
@@ -170,25 +177,19 @@ def test_px4_mixed_outputs_reach_the_model_as_the_commanded_deltas(tmp_path, cas
     finally:
         p.kill()
     assert s["clamped"] == 0 and s["nonfinite"] == 0
-    # the inputs the model held, frame by frame: each command's deltas in turn (a frame answered
-    # while the SITL freewheeled before the first answer is stale, so count changes, not rows)
+    # the inputs the model held, frame by frame: each command's deltas in turn (each held for two
+    # frames, so count changes, not rows)
     u = read_csv(csv).inputs
     held = u[np.r_[True, np.any(np.diff(u, axis=0) != 0.0, axis=1)]]
     got = held[1:] if not held[0].any() else held  # centred before the first answer
     assert np.allclose(got, np.array(expected), atol=2e-5), np.abs(got - np.array(expected)).max()
 
 
-def _px4_heartbeat(c: SimClient) -> bytes:
-    """The HEARTBEAT PX4's simulator module sends when it starts (``SimulatorMavlink::send_heartbeat``:
-    type 0, autopilot 12 = MAV_AUTOPILOT_PX4)."""
-    return pack(c.mav, c.mav.heartbeat_encode(0, mavlink.MAV_AUTOPILOT_PX4, 0, 0, 0))
-
-
 def test_throttle_spool_up_is_the_rotor_run_up_and_px4_gets_no_resent_frames():
     par = _shipped_params()
     nominal_rpm = 193.73 * 30 / math.pi
     spool = par["COM_SPOOLUP_TIME"]
-    p = start_sitl("--speed", "max", "--no-zenoh", "--inputs", "px4-helicopter-servos")
+    p = start_sitl("--speed", "max", "--no-zenoh", "--no-freewheel", "--inputs", "px4-helicopter-servos")
     try:
         c = SimClient(port=p.port)
         c.sock.sendall(_px4_heartbeat(c))
@@ -323,6 +324,16 @@ def test_bad_px4_parameters_are_one_clear_error(tmp_path):
     for name, params, message in cases:
         with pytest.raises(CliError, match=re.escape(message)):
             _inputs(name, str(params))
+    # the bundled autopilot's --mixer reads the same map and parameters, with the same errors
+    from autopilot.__main__ import _mixer, parse_args
+
+    for argv, message in (
+        (["--mixer", "px4-helicopter-servos", "--px4-params", str(no_tail)], "no PWM_MAIN_FUNCn output"),
+        (["--mixer", "no-such-map"], "--mixer no-such-map: "),
+        (["--px4-params", str(no_tail)], "--px4-params needs --mixer"),
+    ):
+        with pytest.raises(ValueError, match=re.escape(message)):
+            _mixer(parse_args(argv))
 
 
 @pytest.mark.parametrize("case", CASES)
@@ -353,3 +364,38 @@ def test_the_map_mixed_forward_is_px4s_mixing(tmp_path, case):
         back = np.zeros(4)
         im.program_deltas(ctl, prog, back)
         assert np.allclose(back, deltas, atol=1e-12) and im.program_rotor(ctl, prog) == pytest.approx(0.8)
+
+
+def test_the_bundled_autopilot_flies_the_same_mission_through_px4s_outputs():
+    """``fly --inputs px4-helicopter-servos``: the autopilot mixes its outputs as PX4 would for the
+    shipped airframe (--mixer), the SITL inverts them; takeoff_land (rotor run-up, lift-off, climb,
+    landing) meets its expectations and baseline and flies as with the direct outputs. The outputs
+    cross the link as float32 servo values, so the two flights agree closely, not to the bit."""
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parent.parent
+    plan = root / "missions" / "takeoff_land.plan"
+
+    def fly(*extra: str) -> dict:
+        r = subprocess.run(
+            [sys.executable, "-m", "heli_sitl", "fly", str(plan), "--json", *extra],
+            capture_output=True, text=True, timeout=600, cwd=root,
+        )  # fmt: skip
+        assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+        return json.loads(r.stdout)
+
+    mixed = fly("--inputs", "px4-helicopter-servos")
+    direct = fly("--no-baseline")
+    assert mixed["failures"] == []  # the mission's expectations and its committed baseline
+    assert mixed["sitl"]["clamped"] == 0 and mixed["sitl"]["nonfinite"] == 0
+    assert mixed["sitl"]["lockstep_steps"] == pytest.approx(direct["sitl"]["lockstep_steps"], abs=5)
+    events = [(e["name"], e["t"]) for e in mixed["events"]]
+    assert [n for n, _ in events] == [e["name"] for e in direct["events"]]
+    assert [t for _, t in events] == pytest.approx([e["t"] for e in direct["events"]], abs=0.02)
+    assert mixed["touchdown_speed_ms"] == pytest.approx(direct["touchdown_speed_ms"], abs=0.005)
+    assert mixed["land_error_m"] == pytest.approx(direct["land_error_m"], abs=0.005)
+    for k in ("est_attitude_rms_deg", "est_position_rms_m"):
+        assert mixed[k] == pytest.approx(direct[k], rel=0.01), k

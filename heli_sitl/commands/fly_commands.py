@@ -40,6 +40,12 @@ def add_parser(sub, name: str) -> None:
         "--no-baseline", action="store_true",
         help="do not judge the flight against the mission's baseline (baselines/NAME.json beside the plan)",
     )  # fmt: skip
+    p.add_argument(
+        "--inputs", metavar="MAP",
+        help="the SITL reads the actuator outputs through this input map (e.g. px4-helicopter-servos, "
+        "PX4's helicopter outputs) and the bundled autopilot mixes its outputs for it (default: the "
+        "direct deltas)",
+    )  # fmt: skip
     a = p.add_argument_group("autopilot")
     a.add_argument(
         "--autopilot", metavar="CMD",
@@ -137,6 +143,10 @@ def run(args) -> int:
     if not (math.isfinite(args.connect_timeout) and args.connect_timeout > 0):
         raise CliError("--connect-timeout must be positive")
     autopilot = _autopilot(args)
+    if args.inputs is not None:
+        from heli_sitl.commands.sim_commands import _inputs
+
+        _inputs(args.inputs, None)  # a map the SITL can read, or one clear error before any flight
     try:
         items, _home = read_plan(plan)
     except MissionError as exc:
@@ -160,7 +170,7 @@ def run(args) -> int:
             res = fly(
                 items, scenario, args.seed, args.speed, log_dir, max_sim, pin=args.pin, tcp=args.tcp,
                 vehicle=vehicle, autopilot=autopilot, connect_timeout=args.connect_timeout,
-                autopilot_log=bool(args.log),
+                autopilot_log=bool(args.log), inputs=args.inputs,
             )  # fmt: skip
         except (LaunchError, FlightError) as exc:
             raise CliError(f"flight failed: {exc}") from None

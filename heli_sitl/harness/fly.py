@@ -173,14 +173,18 @@ def _start(
     cpu: int | None,
     connect_timeout: float,
     autopilot_log: bool,
+    inputs: str | None = None,
 ):
-    """The SITL and the autopilot, started and connected (``heli_sitl.harness.launch``)."""
+    """The SITL and the autopilot, started and connected (``heli_sitl.harness.launch``); with
+    ``inputs`` the bundled autopilot mixes its outputs for that input map (``--mixer``)."""
     from heli_sitl.harness import launch
 
     if autopilot is None:
         ap_args = ["--gcs-bind", "0", "--gcs-target", f"127.0.0.1:{gcs.port}", "--gcs-sync"]
         if autopilot_log:
             ap_args += ["--log", str(log_dir / "autopilot")]
+        if inputs is not None:
+            ap_args += ["--mixer", inputs]
         return launch.start_pair(
             sitl_args, ap_args, unix_path=sock_dir / "sitl.sock" if sock_dir is not None else None,
             sitl_console=log_dir / "sitl.out", autopilot_console=log_dir / "autopilot.out", cpu=cpu,
@@ -234,6 +238,7 @@ def fly(
     autopilot: AutopilotCommand | None = None,
     connect_timeout: float = 60.0,
     autopilot_log: bool = False,
+    inputs: str | None = None,
 ) -> FlightResult:
     """Fly the mission ``items``: both processes started and stopped here, the records in ``log_dir``.
 
@@ -242,8 +247,10 @@ def fly(
     Unix-domain socket in a private temporary directory, or with ``tcp`` over TCP loopback as an
     external autopilot does (docs/sim.md, "Transport"); ``autopilot_log`` keeps its own flight log.
     ``connect_timeout``: wall seconds the autopilot has to connect to the SITL, and then to send its
-    first heartbeat. Raises :class:`heli_sitl.harness.launch.LaunchError` when a process does not
-    start or the autopilot does not connect, :class:`FlightError` when the ground station's port is taken.
+    first heartbeat. ``inputs``: the SITL reads the actuator outputs through this input map (its
+    ``--inputs``), and the bundled autopilot mixes its outputs for it. Raises
+    :class:`heli_sitl.harness.launch.LaunchError` when a process does not start or the autopilot does
+    not connect, :class:`FlightError` when the ground station's port is taken.
     """
     log_dir.mkdir(parents=True, exist_ok=True)
     t0 = time.monotonic()
@@ -255,6 +262,8 @@ def fly(
         sitl_args += ["--seed", str(seed)]
     if vehicle is not None:
         sitl_args += ["--vehicle", str(vehicle)]
+    if inputs is not None:
+        sitl_args += ["--inputs", inputs]
     gcs_port = 0
     if autopilot is not None:
         gcs_port = autopilot.gcs_port if autopilot.gcs_port is not None else PX4_GCS_PORT
@@ -268,7 +277,9 @@ def fly(
     res.autopilot = "bundled" if autopilot is None else autopilot.text
     try:
         cpu = res.cpu = lockstep_cpu(pin)
-        pair = _start(sitl_args, autopilot, gcs, log_dir, sock_dir, cpu, connect_timeout, autopilot_log)
+        pair = _start(
+            sitl_args, autopilot, gcs, log_dir, sock_dir, cpu, connect_timeout, autopilot_log, inputs
+        )
         _session(gcs, pair, items, max_sim_s, t0, res, connect_timeout)
         return res
     finally:

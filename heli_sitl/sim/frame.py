@@ -41,7 +41,7 @@ TLOG_ROOM = 2 * OUT_BYTES + 512  # the telemetry log's buffer is written out bef
 STAT_NAMES = (
     "frames_sent", "lockstep_steps", "freewheel_steps", "resends", "stale_answers", "clamped",
     "nonfinite", "bad_data", "ignored_messages", "commands", "connections", "disconnects",
-    "send_failures", "touchdowns", "hard_landings", "gps_fix_losses", "diverged",
+    "send_failures", "touchdowns", "hard_landings", "gps_fix_losses", "diverged", "resends_withheld",
 )  # fmt: skip
 STATS = Record("Stats", np.int64, **dict.fromkeys(STAT_NAMES, 1))
 ST = STATS.offsets
@@ -62,7 +62,8 @@ FRAME_F = Record(
 FRAME_I = Record(
     "FrameI", np.int64, stage=1, rx_pos=1, rx_end=1, out_len=1, extra_len=1, pending=1, pending_len=1,
     seq=1, sysid=1, compid=1, lockstep=1, unsent=1, gps_due=1, mag=1, baro=1, sensor_flags=1, flags=1,
-    hooks=1, satellites=1, diverged=1, event=1, cmd_off=1, cmd_len=1, wind_code=1, found=2,
+    hooks=1, satellites=1, diverged=1, event=1, cmd_off=1, cmd_len=1, wind_code=1, client_autopilot=1,
+    found=2,
     stats=STATS.size, schedule=SCHEDULE.size,
     csv=recorders.CSV_STATE.size, tlog=recorders.TLOG_STATE.size, zenoh=recorders.ZENOH_STATE.size,
 )  # fmt: skip
@@ -73,7 +74,9 @@ FF, FI, FB = FRAME_F.offsets, FRAME_I.offsets, FRAME_B.offsets
 # where run_frame starts or resumes
 RX, PHYSICS, AFTER_PHYSICS, MESSAGES, GPS_PACK, SENSOR_PACK, RESUME = range(7)
 # what it returns: done (nothing to send), a frame built (to send), or what Python must do first
-DONE, STEPPED, COMMAND, PREP_WIND, REFILL, PHYSICS_HOOK, EVENTS, GPS_HOOK, SENSOR_HOOK, TLOG_FULL = range(10)
+(
+    DONE, STEPPED, COMMAND, PREP_WIND, REFILL, PHYSICS_HOOK, EVENTS, GPS_HOOK, SENSOR_HOOK, TLOG_FULL, CLIENT,
+) = range(11)  # fmt: skip
 GO_ON = -1  # between the stages: on to the next
 # flags of STEPPED
 FIRST_ANSWER, ZENOH_SIM, CSV_FULL, MORE = 1 << 8, 1 << 9, 1 << 10, 1 << 11
@@ -85,7 +88,7 @@ HOOK_SENSORS, HOOK_GPS, HOOK_PHYSICS = 1, 2, 4
 N_SCHED = SCHEDULE.size
 N_CSV, N_TLOG, N_ZENOH = recorders.CSV_STATE.size, recorders.TLOG_STATE.size, recorders.ZENOH_STATE.size
 _CRC = D.CRC_EXTRAS
-_ACT, _CMD = D.MSG_HIL_ACTUATOR_CONTROLS, D.MSG_COMMAND_LONG
+_ACT, _CMD, _HEARTBEAT = D.MSG_HIL_ACTUATOR_CONTROLS, D.MSG_COMMAND_LONG, D.MSG_HEARTBEAT
 _BASE_FLAGS = D.ACCEL_BITS | D.GYRO_BITS
 _MAG_BITS, _BARO_BITS = D.MAG_BITS, D.BARO_BITS
 _RPM = 30.0 / math.pi
@@ -114,10 +117,12 @@ def _compact(fbyte: np.ndarray, fint: np.ndarray, pos: int) -> None:
 
 @kernel
 def _receive(
-    vbuf: np.ndarray, vint: np.ndarray, cmd: np.ndarray, fnum: np.ndarray, fint: np.ndarray, fbyte: np.ndarray
-) -> int:
+    vbuf: np.ndarray, vint: np.ndarray, cmd: np.ndarray, prog: np.ndarray, fnum: np.ndarray, fint: np.ndarray,
+    fbyte: np.ndarray,
+) -> int:  # fmt: skip
     """Read frames from the received bytes until an answer advances time (GO_ON), a command is
-    found (COMMAND), the telemetry log needs room (TLOG_FULL) or no whole frame is left (DONE)."""
+    found (COMMAND), the client's HEARTBEAT names another autopilot (CLIENT), the telemetry log
+    needs room (TLOG_FULL) or no whole frame is left (DONE)."""
     rx = fbyte[FB.rx : FB.rx + RX_BYTES]
     tlog = fbyte[FB.tlog : FB.tlog + TLOG_BYTES]
     tst = fint[FI.tlog : FI.tlog + N_TLOG]
@@ -149,7 +154,7 @@ def _receive(
             if lockstep.is_stale(t, t_us, period):
                 fint[FI.stats + ST.stale_answers] += 1
                 continue
-            actuators.apply_controls(controls, mode, vbuf[V.u : V.u + S.N_INPUTS], cmd)
+            actuators.apply_controls(controls, mode, prog, vbuf[V.u : V.u + S.N_INPUTS], cmd)
             fint[FI.stats + ST.nonfinite] += cmd[0].nonfinite
             fint[FI.stats + ST.clamped] += cmd[0].clamped
             fint[FI.stats + ST.lockstep_steps] += 1
@@ -157,6 +162,13 @@ def _receive(
         if mid == _CMD:
             fint[FI.cmd_off], fint[FI.cmd_len] = s, n
             return COMMAND
+        if mid == _HEARTBEAT:  # its MAV_AUTOPILOT decides the re-send rule (lockstep.resends_to)
+            head = 10 if v2 else 6
+            autopilot = np.int64(rx[s + head + 5]) if rx[s + 1] > 5 else 0  # MAVLink 2 trims zeros
+            if autopilot != fint[FI.client_autopilot]:
+                fint[FI.client_autopilot] = autopilot
+                return CLIENT
+            continue
         fint[FI.stats + ST.ignored_messages] += 1
 
 
@@ -173,8 +185,7 @@ def _physics(vbuf: np.ndarray, vint: np.ndarray, cmd: np.ndarray, fnum: np.ndarr
     )
     fint[FI.diverged] = vint[VI.diverged]
     if not fint[FI.hooks] & HOOK_PHYSICS:  # the vehicle's own compiled period (no effect objects)
-        run = actuators.rotor_run(cmd)
-        code = VS.advance_fast(vbuf, vint, run)
+        code = VS.advance_fast(vbuf, vint, actuators.rotor_setpoint(cmd))
         if code < 0:
             fint[FI.wind_code] = -code
             fint[FI.stage] = PHYSICS
@@ -327,7 +338,7 @@ def _messages(
 @kernel
 def run_frame(
     vbuf: np.ndarray, vint: np.ndarray, sbuf: np.ndarray, sint: np.ndarray, cmd: np.ndarray,
-    fnum: np.ndarray, fint: np.ndarray, fbyte: np.ndarray, received: int, entry: int,
+    prog: np.ndarray, fnum: np.ndarray, fint: np.ndarray, fbyte: np.ndarray, received: int, entry: int,
 ) -> int:  # fmt: skip
     """The frame's work from ``entry``: RX after ``received`` new bytes, PHYSICS for a step without
     an answer, MESSAGES for the frame of the time now, RESUME where the last call stopped.
@@ -336,7 +347,8 @@ def run_frame(
     kept at the next call unless Python takes them back: a failed send), DONE when the received
     bytes hold no whole frame more, else what Python must do before it resumes (:class:`Frame`).
     ``vbuf``, ``vint``: the vehicle's records; ``sbuf``, ``sint``: the sensors'; ``cmd``: the
-    actuator rules' held state (``actuators.ACTUATOR_STATE``); ``fnum``, ``fint``, ``fbyte``: the
+    actuator rules' held state (``actuators.ACTUATOR_STATE``), ``prog`` the input map's program
+    they read the controls through; ``fnum``, ``fint``, ``fbyte``: the
     frame's.
     """
     if entry == RESUME:
@@ -346,7 +358,7 @@ def run_frame(
         _commit(fint)
     if stage == RX:
         fint[FI.rx_end] += received
-        code = _receive(vbuf, vint, cmd, fnum, fint, fbyte)
+        code = _receive(vbuf, vint, cmd, prog, fnum, fint, fbyte)
         if code != GO_ON:
             fint[FI.stage] = RX
             return code
@@ -400,7 +412,9 @@ class Frame:
     pieces own in it, and :meth:`run` (:func:`run_frame` on the vehicle's, the sensors' and this
     memory)."""
 
-    def __init__(self, sim: VS.VehicleSim, sens: sensors.Sensors, sysid: int, compid: int) -> None:
+    def __init__(
+        self, sim: VS.VehicleSim, sens: sensors.Sensors, sysid: int, compid: int, program: np.ndarray
+    ) -> None:
         self.fnum = FRAME_F.flat(FRAME_F.new())
         self.fint = FRAME_I.flat(FRAME_I.new())
         self.fbyte = FRAME_B.flat(FRAME_B.new())
@@ -408,12 +422,14 @@ class Frame:
         fi[FI.sysid], fi[FI.compid] = sysid, compid
         fi[FI.satellites] = sens.config.gps.satellites
         fi[FI.stage] = MESSAGES
+        fi[FI.client_autopilot] = lockstep.CLIENT_UNKNOWN
         self.fnum[FF.omega_mr] = sim.vehicle["Omega_mr"]
         self.sender = FrameSender(fi)
         self.stats = fi[FI.stats : FI.stats + STATS.size].view(STATS.dtype)  # read and counted by name
         self.schedule = schedule.Schedule(fi[FI.schedule : FI.schedule + SCHEDULE.size])
         self.cmd = np.zeros(1, dtype=actuators.ACTUATOR_STATE)  # the actuator rules' held state
-        self._args = (sim.buf, sim.ibuf, sens.buf, sens._st, self.cmd, self.fnum, fi, self.fbyte)
+        self.program = program  # HIL_ACTUATOR_CONTROLS -> the deltas and the rotor setpoint (inputmap)
+        self._args = (sim.buf, sim.ibuf, sens.buf, sens._st, self.cmd, program, self.fnum, fi, self.fbyte)
         self.gps = self.fnum[FF.gps : FF.gps + 11]
         b = memoryview(self.fbyte)
         self.rx = b[FB.rx : FB.rx + RX_BYTES]

@@ -27,7 +27,7 @@ from heli_sitl.mavlink.framing import pack
 from heli_sitl.mavlink.stream import decode_frame
 from heli_sitl.model.frames import geodetic_to_ned, ned_to_geodetic
 from heli_sitl.model.params import Vehicle
-from heli_sitl.sim import actuators
+from heli_sitl.sim import actuators, lockstep
 from heli_sitl.sim import frame as FR
 from heli_sitl.sim.commands import Commands
 from heli_sitl.sim.faults import FaultSet
@@ -50,6 +50,8 @@ class ServerOptions:
     compid: int = 51
     speed: float | None = None  # None: as fast as possible
     resend_s: float = 0.2  # wall-clock wait before the pending HIL_SENSOR is sent again
+    inputs: np.ndarray | None = None  # the input map's program (inputmap.InputMap.program); None: direct
+    inputs_name: str = "heli-sitl-direct"
     duration_s: float | None = None  # stop after this much simulated time
     wait_first_answer: bool = False  # no freewheeling: time waits for the client's first answer too
     tlog: Path | None = None
@@ -103,7 +105,8 @@ class SitlServer:
         self.sensors = Sensors(scenario.sensors, self.period_us, scenario.home, sens_rng)
         self.home = scenario.home
         self.faults = FaultSet(scenario.faults)
-        self.frame = FR.Frame(self.sim, self.sensors, options.sysid, options.compid)
+        program = options.inputs if options.inputs is not None else actuators.DIRECT
+        self.frame = FR.Frame(self.sim, self.sensors, options.sysid, options.compid, program)
         self.mav = D.link(options.sysid, options.compid)  # the decoder of commands, message constructors
         self.sender = self.frame.sender  # packs with the frame's sequence number
         self.stats = self.frame.stats  # counters by name (a record of STAT_NAMES)
@@ -185,6 +188,11 @@ class SitlServer:
         wall = self.pacer.lockstep_wall
         return self.stat("lockstep_steps") * self.period_us * 1e-6 / wall if wall > 0 else 0.0
 
+    @property
+    def client_autopilot(self) -> int:
+        """The MAV_AUTOPILOT of the client's HEARTBEAT (``lockstep.CLIENT_UNKNOWN``: none yet)."""
+        return self.frame["client_autopilot"]
+
     def stat(self, name: str) -> int:
         return int(self.stats[name][0])
 
@@ -252,6 +260,7 @@ class SitlServer:
         self.count("connections")
         self.sender.seq = 0
         self.frame.drop_received()  # a fresh stream
+        self.frame["client_autopilot"] = lockstep.CLIENT_UNKNOWN
         self._say(f"client connected from {link.peer}" if link.peer else "client connected")
         self._announce("client", connections=self.stat("connections"))
         self.pacer.anchor(self.sim.t_us)
@@ -336,8 +345,11 @@ class SitlServer:
                 now = time.perf_counter()
                 pacer.lockstep_wall += now - t_wall
                 t_wall = now
-                self.count("resends")
-                self._send_logged(frame.pending())
+                if lockstep.resends_to(self.client_autopilot):
+                    self.count("resends")
+                    self._send_logged(frame.pending())
+                else:
+                    self.count("resends_withheld")
                 self._check_new_client()
                 self._progress()
                 continue
@@ -464,7 +476,7 @@ class SitlServer:
         elif code == FR.REFILL:
             self.sensors.refill_if_low()
         elif code == FR.PHYSICS_HOOK:
-            sim.run = bool(actuators.rotor_run(f.cmd))
+            sim.run = float(actuators.rotor_setpoint(f.cmd))
             self._touchdown = sim.advance()
         elif code == FR.EVENTS:
             self._events(f["event"])
@@ -472,6 +484,11 @@ class SitlServer:
             self._gps_report()
         elif code == FR.SENSOR_HOOK:
             self._faulty_readings()
+        elif code == FR.CLIENT:
+            autopilot = self.client_autopilot
+            if not lockstep.resends_to(autopilot):
+                self._say("the client is PX4: a silent client is waited for, its frame not re-sent")
+            self._announce("client_autopilot", autopilot=autopilot)
         elif code == FR.TLOG_FULL:
             assert self.tlog is not None
             self.tlog.flush()

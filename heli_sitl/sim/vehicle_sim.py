@@ -209,11 +209,11 @@ WD = WIND.offsets
 
 
 @kernel
-def period_step(buf: np.ndarray, ibuf: np.ndarray, run: bool) -> int:
-    """One period without effects, compiled: the rotor speed ratio spooled (``rotor.spool``), the
-    wind stepped at the height of the skids above the ground and the airspeed of the last NED
-    velocity (``environment.wind_step``, with turbulence), both into ``e``, then
-    :func:`step_vehicle` with the cyclic authority omega^2.
+def period_step(buf: np.ndarray, ibuf: np.ndarray, rotor_sp: float) -> int:
+    """One period without effects, compiled: the rotor speed ratio spooled towards the setpoint
+    ``rotor_sp`` (``rotor.spool``), the wind stepped at the height of the skids above the ground
+    and the airspeed of the last NED velocity (``environment.wind_step``, with turbulence), both
+    into ``e``, then :func:`step_vehicle` with the cyclic authority omega^2.
 
     ``buf``, ``ibuf``: a ``VEHICLE`` and a ``VEHICLE_INTS`` record (``VehicleSim.buf``, ``.ibuf``).
     Returns the code of :func:`step_vehicle`, or a negative Dryden code (-1 discretize, -2 noise)
@@ -231,7 +231,7 @@ def period_step(buf: np.ndarray, ibuf: np.ndarray, run: bool) -> int:
         e[S.WIND_N] = wbuf[WD.value]
         e[S.WIND_E] = wbuf[WD.value + 1]
         e[S.WIND_D] = wbuf[WD.value + 2]
-    omega = rotor.spool(buf[V.omega], run, buf[V.gain], buf[V.loss])
+    omega = rotor.spool(buf[V.omega], rotor_sp, buf[V.gain], buf[V.loss])
     buf[V.omega] = omega
     e[S.OMEGA_RATIO] = omega
     work = buf[V.work : V.work + WORK_ROWS * WORK_COLS].reshape((WORK_ROWS, WORK_COLS))
@@ -269,11 +269,11 @@ def after_period(buf: np.ndarray, ibuf: np.ndarray, code: int, sink: float) -> N
 
 
 @kernel
-def advance_fast(buf: np.ndarray, ibuf: np.ndarray, run: bool) -> int:
+def advance_fast(buf: np.ndarray, ibuf: np.ndarray, rotor_sp: float) -> int:
     """:func:`period_step` then :func:`after_period`: one period of the vehicle without effects.
     Returns the code of :func:`period_step` (negative: nothing done, the Dryden filters first)."""
     sink = buf[V.v_ned + 2]
-    code = period_step(buf, ibuf, run)
+    code = period_step(buf, ibuf, rotor_sp)
     if code >= 0:
         after_period(buf, ibuf, code, sink)
     return code
@@ -360,7 +360,7 @@ class VehicleSim:
             psi=config.start.heading,
         )
         self.u = r["u"][0]  # servo commands as received
-        self.run = False  # rotor run command (after the armed gate)
+        self.run = 0.0  # rotor speed setpoint, 0..1 (after the armed gate; True/False: run/stop)
         rc = config.rotor
         r["gain"], r["loss"] = rc.steps(self.dt)
         r["skid_height"] = config.skids.height
@@ -386,7 +386,7 @@ class VehicleSim:
         self.fast = not self.effects and not self._delays  # one compiled call a period
         # load the compiled code of advance now (on copies: nothing here changes)
         wind_airspeed(self.wind.steady, self.v_ned_now)
-        advance_fast(self.buf.copy(), self.ibuf.copy(), False)
+        advance_fast(self.buf.copy(), self.ibuf.copy(), 0.0)
 
     @property
     def omega(self) -> float:
@@ -441,10 +441,10 @@ class VehicleSim:
         v = self.v_ned_now
         return float(v[0]), float(v[1]), float(v[2])
 
-    def set_inputs(self, u: np.ndarray, run: bool) -> None:
-        """Hold servo inputs ``u`` (4) and the rotor run command from now on."""
+    def set_inputs(self, u: np.ndarray, run: float) -> None:
+        """Hold servo inputs ``u`` (4) and the rotor speed setpoint (or run command) from now on."""
         self.u[:] = u
-        self.run = bool(run)
+        self.run = float(run)
 
     def prepare_wind(self, code: int) -> None:
         """What a negative code of :func:`period_step` asked for: the Dryden filters' new
@@ -457,10 +457,10 @@ class VehicleSim:
         """One sensor period of physics; returns a touchdown event if one happened in it."""
         if not self.fast:
             return self._advance_effects()
-        code = advance_fast(self.buf, self.ibuf, self.run)
+        code = advance_fast(self.buf, self.ibuf, float(self.run))
         while code < 0:  # the Dryden filters need a new discretization or noise block first
             self.prepare_wind(-code)
-            code = advance_fast(self.buf, self.ibuf, self.run)
+            code = advance_fast(self.buf, self.ibuf, float(self.run))
         return self.touchdown()
 
     def touchdown(self) -> Touchdown | None:
@@ -476,7 +476,7 @@ class VehicleSim:
         """:meth:`advance` with effect objects or actuator delays (step by step in Python)."""
         x = self.x
         t = self.t
-        self.omega = rotor.spool(self.omega, self.run, self.rec["gain"][0], self.rec["loss"][0])
+        self.omega = rotor.spool(self.omega, float(self.run), self.rec["gain"][0], self.rec["loss"][0])
         e = self.e
         if self.wind.dryden is not None:
             e[S.WIND_N : S.WIND_D + 1] = self.wind.step(-x[S.Z_N] - self.config.skids.height, self.v_ned_now)

@@ -94,6 +94,29 @@ def test_errors_are_one_line_without_traceback(args, message):
     assert len(proc.stderr.strip().splitlines()) == 1
 
 
+def test_bad_files_are_refused_at_the_start_in_one_line(tmp_path):
+    """An unknown [[effects]] entry is refused by the model commands as by ``sim``; an input table
+    spanning 1e9 s is refused before 5e11 integration steps; ``--csv``/``--tlog`` naming a directory
+    are refused before the flight, not after it."""
+    from heli_sitl.model.params import DEFAULT_VEHICLE
+
+    bad = tmp_path / "bad.toml"
+    bad.write_text(DEFAULT_VEHICLE.read_text() + '\n[[effects]]\nname = "warp_drive"\n')
+    absurd = tmp_path / "absurd.csv"
+    absurd.write_text("time_s,delta_lat,delta_lon,delta_col,delta_ped\n0,0,0,0,0\n1e9,0,0,0,0\n")
+    cases = [
+        (("trim", "--vehicle", str(bad)), "unknown effect 'warp_drive'"),
+        (("linearize", "--u", "5", "--vehicle", str(bad)), "unknown effect 'warp_drive'"),
+        (("simulate", str(absurd)), "5e+11 integration steps"),
+        (("sim", "--no-zenoh", "--port", "0", "--csv", str(tmp_path)), "--csv"),
+        (("sim", "--no-zenoh", "--port", "0", "--tlog", str(tmp_path)), "is a directory"),
+    ]
+    for args, message in cases:
+        proc = run(*args, check=False)
+        assert proc.returncode == 2 and message in proc.stderr, (args, proc.stderr)
+        assert len(proc.stderr.strip().splitlines()) == 1 and "Traceback" not in proc.stderr
+
+
 def test_readme_commands_are_what_ci_runs():
     from pathlib import Path
 

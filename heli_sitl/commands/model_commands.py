@@ -62,9 +62,14 @@ def _condition_args(p: argparse.ArgumentParser) -> None:
 
 
 def _vehicle(args: argparse.Namespace):
+    """The vehicle file's base model. Its ``[[effects]]`` are checked as ``sim`` checks them (an
+    unknown or out-of-range entry is refused here too), though these commands use the base model."""
+    from heli_sitl.effects import EffectSet
     from heli_sitl.model.params import load_vehicle
 
-    return load_vehicle(args.vehicle)
+    vehicle = load_vehicle(args.vehicle)
+    EffectSet.from_vehicle_file(args.vehicle)
+    return vehicle
 
 
 def _check_finite(**values: float) -> None:
@@ -167,6 +172,11 @@ def cmd_hover_model(args: argparse.Namespace) -> int:
     return 0
 
 
+# the most RK4 steps `simulate` takes (a table spanning 1e9 s would take 5e11 steps): 2e7 steps of
+# 2 ms are 11 h of flight, a few minutes of computing
+SIMULATE_STEPS_MAX = 2e7
+
+
 def cmd_simulate(args: argparse.Namespace) -> int:
     from heli_sitl import recording
     from heli_sitl.cli import CliError
@@ -183,6 +193,12 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     t, U = read_inputs_csv(args.inputs)
     if np.any(np.abs(U) > 1.0):
         raise CliError(f"{args.inputs}: inputs must lie in [-1, 1]")
+    steps = float(np.sum(np.maximum(1.0, np.ceil(np.diff(t) / args.max_step - 1e-9))))
+    if steps > SIMULATE_STEPS_MAX:
+        raise CliError(
+            f"{args.inputs}: {t[-1] - t[0]:.6g} s of inputs would take {steps:.3g} integration steps of at"
+            f" most {args.max_step} s (the limit is {SIMULATE_STEPS_MAX:.0e}, about 11 hours of flight)"
+        )
     tr = trim(vehicle, u=args.u)
     x = tr.x.copy()
     x[S.Z_N] = -args.altitude

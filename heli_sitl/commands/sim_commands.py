@@ -181,9 +181,11 @@ def cmd_sim(args: argparse.Namespace) -> int:
     unix = Path(args.unix) if args.unix else None
     if unix is not None and not unix.resolve().parent.is_dir():
         raise CliError(f"--unix {unix}: the directory does not exist")
-    for path in (args.tlog, args.csv):
+    for option, path in (("--tlog", args.tlog), ("--csv", args.csv)):
         if path is not None and not Path(path).resolve().parent.is_dir():
-            raise CliError(f"{path}: the directory does not exist")
+            raise CliError(f"{option} {path}: the directory does not exist")
+        if path is not None and Path(path).is_dir():
+            raise CliError(f"{option} {path}: is a directory, not a file")
     program, inputs_name = _inputs(args.inputs, args.px4_params)
     opts = ServerOptions(
         host=args.host,

@@ -60,10 +60,12 @@ def csv_end(rows: np.ndarray, st: np.ndarray, out_start: np.ndarray) -> bool:
 
 class CsvRecorder:
     """``--csv FILE``: the ground truth in the project's recording format (:mod:`heli_sitl.recording`),
-    written when the run ends."""
+    written when the run ends; the file is created at the start, so that a path that cannot be
+    written is refused before the flight rather than after it."""
 
     def __init__(self, path: Path, every: int, rows: np.ndarray, state: np.ndarray) -> None:
         self.path = path
+        self._file = open(path, "w", encoding="utf-8", newline="")  # (closed by close)
         self.rows = rows  # the chunk being filled (CSV_ROWS, CSV_COLS)
         self.st = state  # a CSV_STATE record
         self.st[CV.on], self.st[CV.every], self.st[CV.n] = 1, every, 0
@@ -82,7 +84,8 @@ class CsvRecorder:
         rows = np.concatenate(self._chunks) if self._chunks else np.zeros((0, CSV_COLS))
         n = S.N_INPUTS + 1
         rec = from_model(rows[:, 0], rows[:, 1:n], rows[:, n : n + S.N_STATES], rows[:, n + S.N_STATES :])
-        write_csv(rec, self.path)
+        with self._file:
+            write_csv(rec, self._file)
         return len(rec)
 
 

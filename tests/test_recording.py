@@ -91,6 +91,34 @@ def test_degrees_gap_short_empty_truncated(tmp_path):
         read_csv(tmp_path / "nope.csv")
 
 
+def test_angles_and_rates_in_different_units_are_refused(tmp_path):
+    """A gentle hover whose angles stay under 2 deg (so under pi even in degrees): the angles and
+    the body rates agree in radians (phi_dot = p, theta_dot = q, the rates derived by hand from the
+    sines); angles in degrees, or rates in degrees per second, are named as such."""
+    from heli_sitl.model import state as S
+
+    t = np.arange(0.0, 20.0, 0.004)
+    X = np.zeros((len(t), S.N_STATES))
+    w1, w2 = 2 * np.pi * 0.4, 2 * np.pi * 0.7
+    X[:, S.PHI], X[:, S.P] = 0.03 * np.sin(w1 * t), 0.03 * w1 * np.cos(w1 * t)
+    X[:, S.THETA], X[:, S.Q] = 0.02 * np.sin(w2 * t), 0.02 * w2 * np.cos(w2 * t)
+    U = np.zeros((len(t), 4))
+    ok = recording.from_model(t, U, X, np.zeros((len(t), 3)))
+    write_csv(ok, tmp_path / "ok.csv")
+    assert read_csv(tmp_path / "ok.csv").time.shape == t.shape
+    deg = X.copy()
+    deg[:, [S.PHI, S.THETA]] = np.degrees(deg[:, [S.PHI, S.THETA]])
+    assert np.abs(deg[:, S.PHI]).max() < np.pi
+    write_csv(recording.from_model(t, U, deg, np.zeros((len(t), 3))), tmp_path / "deg.csv")
+    with pytest.raises(RecordingError, match=r"57\.3 times faster .* angles look like degrees"):
+        read_csv(tmp_path / "deg.csv")
+    dps = X.copy()
+    dps[:, [S.P, S.Q, S.R]] = np.degrees(dps[:, [S.P, S.Q, S.R]])
+    write_csv(recording.from_model(t, U, dps, np.zeros((len(t), 3))), tmp_path / "dps.csv")
+    with pytest.raises(RecordingError, match="rates look like degrees per second"):
+        read_csv(tmp_path / "dps.csv")
+
+
 def test_extra_columns_ignored_and_accel_optional(tmp_path):
     lines = _good_lines(tmp_path)
     header = lines[0].split(",")

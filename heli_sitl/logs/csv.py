@@ -96,6 +96,49 @@ def split_at_gaps(t: np.ndarray, factor: float = SEGMENT_GAP_FACTOR) -> list[tup
     return list(itertools.pairwise(edges))
 
 
+# the ratio of the angles' rate of change to what the body rates give by the Euler kinematics is
+# 180/pi = 57.3 when the angles are in degrees and the rates in rad/s (as ArduPilot logs them), its
+# inverse the other way round; it is refused between these bounds when the kinematics explain the
+# angles' motion (the correlation); 1 is the format's
+DEGREE_RATIO = (20.0, 150.0)
+KINEMATIC_CORRELATION_MIN = 0.7
+
+
+def _check_rate_units(t: np.ndarray, col: dict, segments: list, where: str) -> None:
+    """Refuse angles and body rates in different units: the angles' rates measured within segments
+    against phi_dot = p, theta_dot = q (the body 3-2-1 Euler kinematics at small angles, which needs
+    no trigonometry of angles whose unit is in doubt)."""
+    meas, pred = [], []
+    for a, b in segments:
+        if b - a < 5:
+            continue
+        tt = t[a:b]
+        meas += [np.gradient(col["phi"][a:b], tt), np.gradient(col["theta"][a:b], tt)]
+        pred += [col["p"][a:b], col["q"][a:b]]
+    if not meas:
+        return
+    m, k = np.concatenate(meas), np.concatenate(pred)
+    ok = np.isfinite(m) & np.isfinite(k)
+    m, k = m[ok], k[ok]
+    if len(m) < 10 or float(np.dot(k, k)) == 0.0 or float(np.dot(m, m)) == 0.0:
+        return
+    ratio = float(np.dot(k, m) / np.dot(k, k))
+    corr = float(np.dot(k, m) / math.sqrt(float(np.dot(k, k)) * float(np.dot(m, m))))
+    low, high = DEGREE_RATIO
+    if corr < KINEMATIC_CORRELATION_MIN:
+        return
+    if low <= ratio <= high:
+        raise RecordingError(
+            f"{where}: the angles phi, theta change {ratio:.1f} times faster than the body rates p, q"
+            " give: the angles look like degrees (the format is in radians)"
+        )
+    if 1 / high <= ratio <= 1 / low:
+        raise RecordingError(
+            f"{where}: the angles phi, theta change {1 / ratio:.1f} times slower than the body rates p, q"
+            " give: the rates look like degrees per second (the format is in rad/s)"
+        )
+
+
 def read_csv(path: str | Path, min_duration_s: float = 0.0) -> Recording:
     """Read and check a recording CSV; raises :class:`RecordingError` with one clear message.
 
@@ -127,6 +170,7 @@ def read_csv(path: str | Path, min_duration_s: float = 0.0) -> Recording:
                 f"{where}: column '{name}' reaches {worst:.1f}, beyond pi: angles look like degrees "
                 "(the format is in radians)"
             )
+    _check_rate_units(t, col, segments, where)
     n = len(t)
     nan = np.full(n, math.nan)
     psi = col.get("psi", nan)

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import csv
-import io
 import itertools
 import math
 from pathlib import Path
@@ -26,48 +25,86 @@ SEGMENT_GAP_FACTOR = 3.0  # a time step longer than this many sample periods sta
 
 def _read_table(path: str | Path, required: tuple[str, ...]) -> dict[str, np.ndarray]:
     """Columns of a numeric CSV with a header. A required column's cells must be finite numbers
-    (the first bad one is named by line and column); a NaN or empty cell elsewhere is NaN."""
+    (the first bad one is named by line and column); a NaN or empty cell elsewhere is NaN. Read as a
+    stream into one array (a million rows take the array's 8 bytes a cell, not the text's lines)."""
     where = str(path)
     try:
-        text = Path(path).read_text(encoding="utf-8")
+        with open(path, "rb") as fh:  # an upper bound of the rows, for the one array
+            lines = sum(chunk.count(b"\n") for chunk in iter(lambda: fh.read(1 << 20), b"")) + 1
+        with open(path, encoding="utf-8", newline="") as fh:
+            return _parse(csv.reader(fh), lines, required, where)
     except FileNotFoundError:
         raise RecordingError(f"{where}: no such file") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise RecordingError(f"{where}: cannot read ({exc})") from None
-    rows = [r for r in csv.reader(io.StringIO(text)) if any(c.strip() for c in r)]
-    if not rows:
+
+
+def _parse(reader, lines: int, required: tuple[str, ...], where: str) -> dict[str, np.ndarray]:
+    """The columns of the rows of ``reader`` (at most ``lines``), blank rows left out."""
+    rows = (r for r in reader if any(c.strip() for c in r))
+    first = next(rows, None)
+    if first is None:
         raise RecordingError(f"{where}: the file is empty")
-    header = [h.strip() for h in rows[0]]
+    header = [h.strip() for h in first]
     missing = [c for c in required if c not in header]
     if missing:
         raise RecordingError(f"{where}: missing required column(s): {', '.join(missing)}")
     dup = sorted({h for h in header if header.count(h) > 1})
     if dup:
         raise RecordingError(f"{where}: column(s) named twice: {', '.join(dup)}")
-    if len(rows) < 2:
-        raise RecordingError(f"{where}: the file has a header but no data rows")
-    need = [h in required for h in header]
-    data = np.empty((len(rows) - 1, len(header)))
-    for i, row in enumerate(rows[1:], start=2):
+    need = np.array([h in required for h in header])
+    data = np.empty((lines, len(header)))
+    n = 0
+    block: list[list[str]] = []
+    for i, row in enumerate(rows, start=2):
         if len(row) != len(header):
+            _block(block, data, n, header, need, where)  # a bad cell before it is named first
             raise RecordingError(
                 f"{where}: line {i} has {len(row)} fields, the header has {len(header)} (truncated?)"
             )
-        for j, cell in enumerate(row):
-            c = cell.strip()
-            if not c and not need[j]:
-                data[i - 2, j] = math.nan
-                continue
-            try:
-                v = float(c)
-            except ValueError:
-                raise RecordingError(
-                    f"{where}: line {i}, column '{header[j]}': not a number ({c!r})"
-                ) from None
-            if not math.isfinite(v) and (need[j] or math.isinf(v)):
-                raise RecordingError(f"{where}: line {i}, column '{header[j]}': {c or 'empty'} value")
-            data[i - 2, j] = v
+        block.append(row)
+        if len(block) == BLOCK_ROWS:
+            n = _block(block, data, n, header, need, where)
+            block = []
+    n = _block(block, data, n, header, need, where)
+    if n == 0:
+        raise RecordingError(f"{where}: the file has a header but no data rows")
+    data = data[:n]
     return {h: data[:, j] for j, h in enumerate(header)}
+
+
+BLOCK_ROWS = 4096  # rows converted at once
+
+
+def _block(block: list[list[str]], data: np.ndarray, n: int, header: list[str], need: np.ndarray,
+           where: str) -> int:  # fmt: skip
+    """Rows ``block`` into ``data[n:]`` (converted by numpy at once; cell by cell where a cell is
+    empty or not a number, to name it); returns the rows now in ``data``."""
+    if not block:
+        return n
+    out = data[n : n + len(block)]
+    try:
+        out[:] = np.array(block, dtype=np.float64)
+    except ValueError:
+        for k, row in enumerate(block):
+            for j, cell in enumerate(row):
+                c = cell.strip()
+                if not c and not need[j]:
+                    out[k, j] = math.nan
+                    continue
+                try:
+                    out[k, j] = float(c)
+                except ValueError:
+                    line = n + k + 2
+                    raise RecordingError(
+                        f"{where}: line {line}, column '{header[j]}': not a number ({c!r})"
+                    ) from None
+    bad = ~np.isfinite(out) & need | np.isinf(out)
+    if bad.any():
+        k, j = np.argwhere(bad)[0]
+        c = block[k][j].strip()
+        raise RecordingError(f"{where}: line {n + k + 2}, column '{header[j]}': {c or 'empty'} value")
+    return n + len(block)
 
 
 def _check_time(t: np.ndarray, where: str) -> None:

@@ -107,6 +107,9 @@ def run(args: argparse.Namespace) -> int:
 
     _check_ports(args)
     mixer = _mixer(args)
+    from heli_sitl.sim import geomag
+
+    geomag.preload()  # the declination is looked up at the first GPS fix, within the lockstep
     try:
         ap = Autopilot(load_vehicle(args.vehicle))
     except TrimError as exc:  # a vehicle that cannot hover cannot be flown

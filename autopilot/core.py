@@ -28,6 +28,7 @@ from autopilot.modes.offboard import Setpoint
 from autopilot.params import ParamTable
 from heli_sitl.model.frames import geodetic_to_ned, ned_to_geodetic
 from heli_sitl.model.params import Vehicle, load_vehicle
+from heli_sitl.sim.geomag import FLIGHT_DATE, wmm_field
 
 # MAV_RESULT
 ACCEPTED, TEMPORARILY_REJECTED, DENIED, UNSUPPORTED, FAILED = 0, 1, 2, 3, 4
@@ -159,6 +160,9 @@ class Autopilot:
         self.sensor_t["gps"] = self.t
         if self.est.origin is None:
             self.est.origin = (lat, lon, alt)
+            # as PX4's EKF2 looks it up: the World Magnetic Model's declination at the first fix
+            decl = wmm_field(lat, lon, alt, FLIGHT_DATE).declination_deg
+            self.est.cfg.declination = math.radians(decl)
         ned = np.array(geodetic_to_ned(lat, lon, alt, *self.est.origin))
         self.est.gps(t_valid_us * 1e-6, ned, np.asarray(vel_ned, dtype=float))
         self._watch_gps_innovations()

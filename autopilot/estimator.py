@@ -444,7 +444,8 @@ class EstimatorConfig:
     baro_drift: float = 0.4  # m Gauss-Markov sigma (0.05 hPa)
     baro_drift_tau: float = 300.0  # s
     mag_heading: float = 0.05  # rad
-    declination: float = 0.0035  # rad, east positive (0.2 deg at the NUS campus, Singapore)
+    declination: float = 0.0035  # rad, east positive (0.2 deg at the NUS campus, Singapore; the
+    # autopilot sets the World Magnetic Model's at its first GPS fix)
     gate: float = 5.0  # standard deviations
     g: float = 9.781  # m/s^2, the vehicle file's g
     init_time: float = 1.0  # s of level, still sensor data averaged before the filter starts

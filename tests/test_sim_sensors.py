@@ -216,7 +216,8 @@ def test_noiseless_frame_reads_the_truth_through_the_standard_formulas():
 
     imu = ImuConfig(gyro_noise_density=0.0, accel_noise_density=0.0, gyro_bias_instability=0.0,
                     accel_bias_instability=0.0, gyro_turn_on=0.0, accel_turn_on=0.0)  # fmt: skip
-    cfg = SensorConfig(imu=imu, mag=MagConfig(noise=0.0), baro=BaroConfig(noise_hpa=0.0, drift_hpa=0.0))
+    mag = MagConfig(noise=0.0, field_nT=41800.0, declination_deg=0.2, inclination_deg=-15.5)
+    cfg = SensorConfig(imu=imu, mag=mag, baro=BaroConfig(noise_hpa=0.0, drift_hpa=0.0))
     home = (1.2966, 103.7764, 0.0)
     s = Sensors(cfg, 4000, home, np.random.default_rng(5))
     rng = np.random.default_rng(6)
@@ -258,7 +259,7 @@ def test_compiled_frame_noise_has_the_configured_sigmas():
     assert np.std(v[:, 6:9], axis=0) == pytest.approx([0.003] * 3, rel=0.03)
     assert np.std(v[:, 9]) == pytest.approx(0.04, rel=0.03)
     # the mean field of a level vehicle heading north is the NED field itself
-    assert np.mean(v[:, 6:9], axis=0) == pytest.approx(cfg.mag.field_ned(), abs=1e-4)
+    assert np.mean(v[:, 6:9], axis=0) == pytest.approx(s.mag_config.field_ned(), abs=1e-4)
     # readings are independent frame to frame (white)
     g = v[:, 3] - v[:, 3].mean()
     assert abs(np.dot(g[1:], g[:-1]) / np.dot(g, g)) < 0.03

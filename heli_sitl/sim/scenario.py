@@ -13,7 +13,9 @@ Every table and key is optional; what is absent takes the documented default (do
     [ground]  height = 0.30   stiffness = 3000.0   friction = 0.5   hard_landing_speed = 2.0   ...
     [physics] substeps = 2                    # RK4 steps per sensor period
     [sensors.imu]  rate_hz = 250.0   gyro_noise_density = 8.7e-5   ...
-    [sensors.mag]  [sensors.baro]  [sensors.gps]
+    [sensors.mag]  date = 2026-01-01   # the earth field: the WMM's at the home on that date,
+                   field_nT = ...  declination_deg = ...  inclination_deg = ...  # unless given
+    [sensors.baro]  [sensors.gps]
     [[gps_outage]] start_s = 30.0   duration_s = 10.0
     [[fault]] unit = "gps"   type = "wrong"   start_s = 40.0   duration_s = 20.0   value = [50.0, 0.0, 0.0]
 """
@@ -21,6 +23,7 @@ Every table and key is optional; what is absent takes the documented default (do
 from __future__ import annotations
 
 import dataclasses
+import datetime
 import math
 import tomllib
 from dataclasses import dataclass, field
@@ -30,6 +33,7 @@ from typing import Any
 from heli_sitl.sim import ground, rotor, sensors
 from heli_sitl.sim.environment import W20_INTENSITY, WindConfig
 from heli_sitl.sim.faults import TYPES, UNITS, VALUE_SIZE, Fault
+from heli_sitl.sim.geomag import FLIGHT_DATE, WMM_VALID
 from heli_sitl.sim.vehicle_sim import PhysicsConfig, StartPose
 
 # NUS campus, Singapore (Faculty of Engineering), ground elevation about 25 m MSL
@@ -216,14 +220,22 @@ def scenario_from_dict(data: dict[str, Any], where: str = "scenario") -> Scenari
     imu = _dataclass_from(
         where, "sensors.imu", sub["imu"], sensors.ImuConfig, {"rate_hz", "gyro_bias_tau", "accel_bias_tau"}
     )
+    mag_t = dict(sub["mag"])
+    date = mag_t.pop("date", FLIGHT_DATE)
     mag = _dataclass_from(
-        where, "sensors.mag", sub["mag"], sensors.MagConfig, {"rate_hz"},
+        where, "sensors.mag", mag_t, sensors.MagConfig, {"rate_hz", "field_nT"},
         frozenset({"inclination_deg", "declination_deg"}),
     )  # fmt: skip
-    if not (-90 <= mag.inclination_deg <= 90 and -180 <= mag.declination_deg <= 180):
+    if not (-90 <= (mag.inclination_deg or 0) <= 90 and -180 <= (mag.declination_deg or 0) <= 180):
         raise ScenarioError(
             f"{where}: [sensors.mag] inclination must be within +-90 deg, declination +-180 deg"
         )
+    if type(date) is not datetime.date or not WMM_VALID[0] <= date <= WMM_VALID[1]:
+        raise ScenarioError(
+            f"{where}: [sensors.mag] 'date' must be a date (2026-06-01) within the World Magnetic "
+            f"Model's validity, 2024-11-13 to 2030-01-01, got {date!r}"
+        )
+    mag = dataclasses.replace(mag, date=date)
     baro = _dataclass_from(
         where,
         "sensors.baro",

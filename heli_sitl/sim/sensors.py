@@ -15,6 +15,8 @@ class. Frames: accelerometer, gyro and magnetometer in body axes; GPS in geodeti
 
 from __future__ import annotations
 
+import dataclasses
+import datetime as dt
 import math
 from dataclasses import dataclass, field
 
@@ -25,6 +27,7 @@ from heli_sitl.effects import layout as LB
 from heli_sitl.model import state as S
 from heli_sitl.model.frames import home_frame, ned_to_body, ned_to_geodetic_at
 from heli_sitl.sim.environment import isa_altitude, isa_pressure, isa_temperature
+from heli_sitl.sim.geomag import FLIGHT_DATE
 from heli_sitl.sim.layout import Record
 from heli_sitl.sim.messages import hil_sensor_frame
 
@@ -58,17 +61,36 @@ class ImuConfig:
 
 @dataclass(frozen=True)
 class MagConfig:
-    """Local earth field and magnetometer errors. Field defaults: NUS campus, Singapore."""
+    """Local earth field and magnetometer errors. The field is the World Magnetic Model's at the
+    home on ``date`` (:mod:`heli_sitl.sim.geomag`); an element given here replaces the model's."""
 
     rate_hz: float = 100.0
-    field_nT: float = 41800.0  # total intensity [nT]
-    declination_deg: float = 0.2  # east positive
-    inclination_deg: float = -15.5  # down positive (negative: the field points up, south of the dip equator)
+    field_nT: float | None = None  # total intensity [nT]
+    declination_deg: float | None = None  # east positive
+    inclination_deg: float | None = None  # down positive (negative: up, south of the dip equator)
     noise: float = 0.002  # [gauss] white, HMC5883L noise floor 2 mG
     turn_on: float = 0.0  # [gauss] residual hard-iron offset after calibration
+    date: dt.date = FLIGHT_DATE
+
+    def at(self, home: tuple[float, float, float]) -> MagConfig:
+        """This configuration with the field elements it leaves open from the WMM at ``home``
+        (latitude, longitude [deg], altitude [m MSL])."""
+        if None not in (self.field_nT, self.declination_deg, self.inclination_deg):
+            return self
+        from heli_sitl.sim.geomag import wmm_field
+
+        wmm = wmm_field(home[0], home[1], home[2], self.date)
+        return dataclasses.replace(
+            self,
+            field_nT=wmm.field_nT if self.field_nT is None else self.field_nT,
+            declination_deg=wmm.declination_deg if self.declination_deg is None else self.declination_deg,
+            inclination_deg=wmm.inclination_deg if self.inclination_deg is None else self.inclination_deg,
+        )
 
     def field_ned(self) -> np.ndarray:
-        """The earth field in NED [gauss]."""
+        """The earth field in NED [gauss] (every element set: :meth:`at` a home first)."""
+        if self.field_nT is None or self.declination_deg is None or self.inclination_deg is None:
+            raise ValueError("the earth field is open: MagConfig.at(home) gives it")
         F = self.field_nT * 1e-5
         inc, dec = math.radians(self.inclination_deg), math.radians(self.declination_deg)
         H = F * math.cos(inc)
@@ -455,7 +477,8 @@ class Sensors:
         ic["turn_on"] = turn_on
         self._mag_c = r["mag"][0]
         m = self._mag_c.view(MAG_CONSTANTS.dtype)
-        m["field"], m["offset"], m["sigma"] = config.mag.field_ned(), mag_offset, config.mag.noise
+        self.mag_config = config.mag.at(home)  # the field: the WMM's at the home unless given
+        m["field"], m["offset"], m["sigma"] = self.mag_config.field_ned(), mag_offset, config.mag.noise
         self.mag_field, self.mag_offset = m["field"][0], m["offset"][0]
         self._baro_c = r["baro"][0]
         self.baro = self._baro_c.view(BARO_STATE.dtype)

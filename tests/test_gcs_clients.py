@@ -13,8 +13,14 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).parent))
 from _gcs_client import Run, Truth, wait
+from _procs import script
 
 from heli_sitl.model.frames import ned_to_geodetic
+
+# `heli-sitl run`'s well-known ports (4560, 18570, 14550, 14540 for instance 0, and instance 9's):
+# these modules run one after another in one test worker (tests/conftest.py)
+pytestmark = pytest.mark.xdist_group("well-known ports")
+
 
 HOME = (1.2966, 103.7764, 25.0)  # the SITL's default home (docs/sim.md)
 SPEED = "8"  # MAVSDK streams offboard setpoints at 20 Hz of wall time: 2.5 Hz of simulated time at 8x
@@ -135,7 +141,7 @@ def test_mavproxy_lists_and_sets_a_parameter_arms_takes_off_and_changes_mode(tru
     mp = None
     try:
         mp = pexpect.spawn(
-            "mavproxy.py", ["--master=udpin:127.0.0.1:14550", f"--state-basedir={tmp_path}",
+            script("mavproxy.py"), ["--master=udpin:127.0.0.1:14550", f"--state-basedir={tmp_path}",
                             "--default-modules=param,mode,arm,cmdlong"],
             cwd=str(tmp_path), encoding="utf-8", timeout=60,
         )  # fmt: skip

@@ -25,7 +25,8 @@ def pytest_sessionstart(session: pytest.Session) -> None:
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     """Test workers (pytest-xdist, ``--dist loadgroup``) take whole modules, so that a module's
     fixtures (a flight, a running vehicle) are made once; the modules that use `heli-sitl run`'s
-    well-known ports share one group (their ``pytestmark``) and so never run at the same time."""
+    well-known ports share one group (their ``pytestmark``) and so never run at the same time; a
+    test marked with a group of its own goes there (a long module's independent part)."""
     for item in items:
         if item.get_closest_marker("xdist_group") is None:
             item.add_marker(pytest.mark.xdist_group(item.module.__name__))

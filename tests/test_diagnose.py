@@ -59,6 +59,9 @@ def diagnosed(vehicle):
     return get
 
 
+# each case flies and diagnoses its own recording: in a test worker of their own, beside the rest of
+# the module (tests/conftest.py)
+@pytest.mark.xdist_group("test_diagnose concealed effects")
 @pytest.mark.parametrize("name", list(CASES))
 def test_concealed_effect_is_named_first_fitted_and_improves(diagnosed, name):
     _spec, main, truth = CASES[name]

@@ -55,24 +55,14 @@ def test_mission_meets_expectations_and_baseline(plan):
 
 
 def test_same_seed_same_flight():
-    """Simulated time only, commands at fixed simulated times: two flights are the same flight.
-
-    The SITL free-wheels until the first answer arrives; a start slowed by a busy machine lets it
-    free-wheel a frame and the flight starts from another frame. Flights that started at the same
-    frame (the SITL reports it) must be identical."""
-    flights: dict[int, dict] = {}
-    first = _FLOWN.get(TAKEOFF_LAND.name)  # the flight of the mission's own test, when it ran
-    if first is not None:
-        flights[first["sitl"]["freewheel_steps"]] = first
-    for _ in range(4 - len(flights)):
-        m = json.loads(_fly(TAKEOFF_LAND, "--no-baseline").stdout)
-        fw = m["sitl"]["freewheel_steps"]
-        if fw in flights:
-            a, b = flights[fw], m
-            break
-        flights[fw] = m
-    else:
-        pytest.fail(f"no two flights started at the same frame: {sorted(flights)}")
+    """Simulated time only, commands at fixed simulated times, and the SITL waits for the bundled
+    autopilot's first answer (no free-wheeled frame, however busy the machine): two flights of one
+    seed are the same flight."""
+    a = _FLOWN.get(TAKEOFF_LAND.name)  # the flight of the mission's own test, when it ran
+    if a is None:
+        a = json.loads(_fly(TAKEOFF_LAND, "--no-baseline").stdout)
+    b = json.loads(_fly(TAKEOFF_LAND, "--no-baseline").stdout)
+    assert a["sitl"]["freewheel_steps"] == b["sitl"]["freewheel_steps"] == 0
     for k in ("flight_time_s", "touchdown_speed_ms", "est_attitude_rms_deg", "est_position_rms_m"):
         assert a[k] == b[k], k
     assert a["events"] == b["events"]

@@ -180,6 +180,9 @@ def _start(
     from heli_sitl.harness import launch
 
     if autopilot is None:
+        # the SITL waits for the bundled autopilot's first answer: no frame is free-wheeled before
+        # it, so a flight starts from frame 0 however busy the machine and one seed is one flight
+        sitl_args = [*sitl_args, "--no-freewheel"]
         ap_args = ["--gcs-bind", "0", "--gcs-target", f"127.0.0.1:{gcs.port}", "--gcs-sync"]
         if autopilot_log:
             ap_args += ["--log", str(log_dir / "autopilot")]

@@ -238,11 +238,14 @@ def test_local_campaign_interrupted_resumed_table_report_replay(tmp_path):
     report = json.loads(rep.stdout[rep.stdout.index("{") :])
     assert report["mission"] == "takeoff_land.plan"
     metrics, _ = runner.fly_metrics(report, LIMITS["limits"])
-    if metrics.get("freewheel_steps") == row["m_freewheel_steps"]:
-        # heli-sitl fly's guarantee (docs/autopilot.md): same seed, same lockstep entry, same flight
-        assert {k: v for k, v in metrics.items()} == {
-            k.removeprefix("m_"): v for k, v in row.items() if k.startswith("m_")
-        }
+    # heli-sitl fly's guarantee (docs/harness.md): same seed, lockstep from frame 0, same flight. The
+    # link's counts are not the flight: the frames answered until the harness stopped the SITL after
+    # the disarm (in wall time), and the re-sends and stale answers a busy machine causes
+    counts = ("lockstep_steps", "resends", "stale_answers")
+    assert metrics["freewheel_steps"] == row["m_freewheel_steps"] == 0
+    assert {k: v for k, v in metrics.items() if k not in counts} == {
+        k.removeprefix("m_"): v for k, v in row.items() if k.startswith("m_") and k[2:] not in counts
+    }
 
 
 def _identify_payload(tmp_path: Path, timeout_s: float) -> dict:
